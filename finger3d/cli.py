@@ -1,0 +1,68 @@
+"""The `finger3d` command: a thin dispatcher over ``finger3d.commands.<name>`` modules.
+
+Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and
+``run(args) -> int``. Project errors (``Finger3DError``) become a one-line message on stderr and
+the error's exit code; nothing else is caught here.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import Finger3DError
+
+# command name -> module under finger3d.commands (imported only when that command runs)
+COMMANDS = {
+    "run": "run",
+    "batch": "batch",
+    "bench": "bench",
+    "synth": "synth",
+    "train": "train",
+    "eval-recon": "eval_recon",
+    "eval-match": "eval_match",
+    "report": "report",
+    "app": "app",
+}
+
+
+def _load(module_name: str):
+    return importlib.import_module(f"finger3d.commands.{module_name}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="finger3d", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"finger3d {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        try:
+            mod = _load(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"finger3d.commands.{module_name}":
+                raise
+            continue  # command not built yet
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except Finger3DError as err:
+        print(f"finger3d {args.command}: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print(f"finger3d {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

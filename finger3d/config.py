@@ -1,0 +1,70 @@
+"""Configuration dataclasses, one per stage, and ``PipelineConfig`` holding them.
+
+Every tunable parameter of the pipeline is a field here (the app puts sliders on them).
+Configs are frozen; derive a changed one with ``dataclasses.replace``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from .units import TARGET_RIDGE_PERIOD_PX
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """Paper section 3.1: segmentation, CLAHE, period-based scaling, yaw correction."""
+
+    segmentation_threshold: float | None = None  # grey level in [0, 1]; None = Otsu
+    smoothing_sigma_px: float = 2.0              # Gaussian blur before thresholding (input px)
+    border_smoothing_px: int = 7                 # morphological open/close radius of the mask
+    clahe_clip_limit: float = 2.0
+    clahe_tile_size: int = 8                     # tiles per side of the CLAHE grid
+    target_ridge_period_px: float = TARGET_RIDGE_PERIOD_PX
+    central_disk_fraction: float = 0.2           # area of the period disk / area of the finger
+    period_method: Literal["xsignature", "fourier"] = "fourier"
+    min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
+    max_ridge_period_px: float = 40.0
+    yaw_deg: float | None = None                 # None = estimate; otherwise override (deg, CCW)
+    tip_direction: Literal["auto", "up", "down", "left", "right"] = "auto"
+    margin_px: int = 16                          # padding around the finger in the output frame
+    max_megapixels: float = 50.0                 # input size limit
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Paper section 3.2: the gradient-estimation network used at inference."""
+
+    weights: Path | None = None                  # None = the shipped weights in assets/weights/
+    threads: int = 2
+    variant: Literal["ours", "plain", "parallel"] = "ours"
+
+
+@dataclass(frozen=True)
+class IntegrationConfig:
+    """Paper section 3.3: depth from gradient."""
+
+    method: Literal["two_path", "least_squares"] = "least_squares"
+    start: Literal["min_gradient", "centroid"] = "min_gradient"
+
+
+@dataclass(frozen=True)
+class UnwarpConfig:
+    """Paper section 3.4 and the comparison methods of section 4.3.2."""
+
+    nonparametric_iterations: int = 200
+    nonparametric_neighbourhood: int = 2         # neighbour offsets up to this many px
+    output_margin_px: int = 8
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """All stages. ``finger3d.reconstruct(image, config=PipelineConfig(...))``."""
+
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    integration: IntegrationConfig = field(default_factory=IntegrationConfig)
+    unwarp: UnwarpConfig = field(default_factory=UnwarpConfig)
