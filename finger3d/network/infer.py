@@ -1,0 +1,152 @@
+"""Inference wrapper: ``GradientEstimator(weights_path).predict(image, mask) -> NetworkOutput``.
+
+torch is imported on the first ``GradientEstimator`` construction, never at package import.
+Inference is deterministic (eval mode, no dropout, fixed thread count).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..units import PIXEL_MM
+
+STRIDE = 8
+
+
+@dataclass
+class NetworkOutput:
+    """Network maps in the preprocessed frame (NaN outside the mask).
+
+    orientation: (H, W) float32 deg in [0, 180), CCW from +x as seen on screen (eq. 1).
+    period: (H, W) float32 ridge period in preprocessed px.
+    gradient: (2, H, W) float32 (gx, gy) = d depth/dx, d depth/dy in mm per preprocessed px.
+    seconds: wall time of the network forward pass and upsampling.
+    Orientation and period are None for the "plain" variant.
+    """
+
+    orientation: np.ndarray | None
+    period: np.ndarray | None
+    gradient: np.ndarray
+    seconds: float
+
+
+def network_input(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(2, H, W) float32 network input: image standardised inside the mask (0 outside), mask +-1.
+
+    ``image`` float in [0, 1] (preprocessed frame), ``mask`` bool. Zero mean / unit std inside
+    the mask makes the input independent of brightness and contrast.
+    """
+    img = np.asarray(image, np.float32)
+    m = np.asarray(mask, bool)
+    out = np.zeros((2,) + img.shape, np.float32)
+    if m.any():
+        vals = img[m]
+        mu, sd = float(vals.mean()), float(vals.std())
+        out[0][m] = (vals - mu) / max(sd, 1e-3)
+    out[1] = np.where(m, 1.0, -1.0)
+    return out
+
+
+def pad_to_stride(x: np.ndarray, stride: int = STRIDE) -> tuple[np.ndarray, tuple[int, int]]:
+    """Pad (2, H, W) input at the bottom/right to multiples of ``stride`` (image 0, mask -1)."""
+    _, h, w = x.shape
+    ph, pw = (-h) % stride, (-w) % stride
+    if ph or pw:
+        x = np.pad(x, ((0, 0), (0, ph), (0, pw)))
+        x[1, h:, :] = -1.0
+        x[1, :, w:] = -1.0
+    return x, (h, w)
+
+
+def _fill_outside(values: np.ndarray, mask8: np.ndarray) -> np.ndarray:
+    """Give cells outside ``mask8`` the value of the nearest inside cell (C, h, w)."""
+    from scipy.ndimage import distance_transform_edt
+
+    if mask8.all() or not mask8.any():
+        return values
+    _, (iy, ix) = distance_transform_edt(~mask8, return_indices=True)
+    return values[:, iy, ix]
+
+
+def upsample(values8: np.ndarray, mask8: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear x8 upsampling of (C, h, w) cell values to (C, H, W) preprocessed px.
+
+    Cell (i, j) is centred on pixel (8 j + 3.5, 8 i + 3.5) (``align_corners=False``); values
+    outside the 1/8 mask are first extrapolated from the nearest inside cell, so the border
+    of the finger is not pulled towards zero by the gated outputs.
+    """
+    import cv2
+
+    filled = _fill_outside(values8.astype(np.float32), mask8)
+    c, h8, w8 = filled.shape
+    big = np.stack([cv2.resize(filled[k], (w8 * STRIDE, h8 * STRIDE),
+                               interpolation=cv2.INTER_LINEAR) for k in range(c)])
+    return big[:, : shape[0], : shape[1]]
+
+
+class GradientEstimator:
+    """Runs the trained network on a preprocessed image.
+
+    >>> est = GradientEstimator()            # shipped weights, assets/weights/gradnet.pt
+    >>> out = est.predict(prep.image, prep.mask)
+    >>> out.gradient.shape                   # (2, H, W), mm per preprocessed px
+    """
+
+    def __init__(self, weights_path: str | Path | None = None, threads: int = 2, model=None):
+        import torch
+
+        from .weights import load_weights
+
+        self._torch = torch
+        self.threads = int(threads)
+        if model is not None:
+            self.model, self.meta = model.eval(), {}
+        else:
+            self.model, self.meta = load_weights(weights_path)
+        self.variant = self.model.spec.variant
+
+    def predict_cells(self, image: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+        """Raw 1/8-resolution outputs as numpy: mask8 (h, w) bool, vector (2,h,w) eq.-1
+        doubled-angle vector, period (h, w) px, slope (2, h, w) dimensionless."""
+        torch = self._torch
+        from .model import orientation_vector
+
+        x, _ = pad_to_stride(network_input(image, mask))
+        prev = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            with torch.inference_mode():
+                out = self.model(torch.from_numpy(x)[None])
+                res = {"mask8": out["mask"][0, 0].numpy() > 0.5,
+                       "slope": out["slope"][0].numpy()}
+                if "orientation" in out:
+                    res["vector"] = orientation_vector(out["orientation"])[0].numpy()
+                    res["period"] = out["period"][0, 0].numpy()
+        finally:
+            torch.set_num_threads(prev)
+        return res
+
+    def predict(self, image: np.ndarray, mask: np.ndarray) -> NetworkOutput:
+        """Orientation (deg), period (px), gradient (mm / preprocessed px) at full size."""
+        t0 = time.perf_counter()
+        mask = np.asarray(mask, bool)
+        shape = mask.shape
+        cells = self.predict_cells(image, mask)
+        m8 = cells["mask8"]
+        if not m8.any():  # finger thinner than a cell: use every cell
+            m8 = np.ones_like(m8)
+        stack = [cells["slope"] * PIXEL_MM]
+        if "vector" in cells:
+            stack += [cells["vector"], cells["period"][None]]
+        big = upsample(np.concatenate(stack, 0), m8, shape)
+        nan = np.float32(np.nan)
+        gradient = np.where(mask[None], big[:2], nan).astype(np.float32)
+        orientation = period = None
+        if "vector" in cells:
+            ang = np.remainder(0.5 * np.degrees(np.arctan2(big[3], big[2])), 180.0)
+            orientation = np.where(mask, ang, nan).astype(np.float32)
+            period = np.where(mask, big[4], nan).astype(np.float32)
+        return NetworkOutput(orientation, period, gradient, time.perf_counter() - t0)
