@@ -49,3 +49,15 @@ class WeightsError(Finger3DError):
 class ConfigError(Finger3DError):
     """A configuration value is out of range."""
     exit_code = 2
+
+
+class ProcessingError(Finger3DError):
+    """A processing stage failed on this image for a reason not covered above (message names
+    the stage and the underlying error); the image is skipped, the batch goes on."""
+    exit_code = 9
+
+
+#: every exit code the ``finger3d`` command can return for a project error, by error type
+EXIT_CODES = {cls.__name__: cls.exit_code for cls in (
+    Finger3DError, ConfigError, InputNotFoundError, ImageDecodeError, ImageSizeError,
+    NoFingerError, OutputError, WeightsError, ProcessingError)}

@@ -186,6 +186,14 @@ def save_npz_atomic(path: str | os.PathLike, **arrays) -> Path:
     return Path(path)
 
 
+def save_npy_atomic(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """np.save one array to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, np.asarray(array))
+    return Path(path)
+
+
 def check_writable_dir(path: str | os.PathLike) -> Path:
     """Create ``path`` if needed and check that files can be written in it."""
     p = Path(path)

@@ -1,0 +1,113 @@
+"""``finger3d run IMAGE --out DIR``: reconstruct one photo and write every output.
+
+A thin layer over :func:`finger3d.reconstruct` and :func:`finger3d.export.export_reconstruction`.
+On a bad input nothing is written in DIR except ``errors.jsonl`` (one JSON line with the
+reason), and the command exits with the error's code (see ``finger3d.errors``).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+from ..config import PipelineConfig
+from ..errors import ConfigError, Finger3DError, OutputError
+
+HELP = "reconstruct one contactless photo and write prints, depth, maps, mesh, minutiae, report"
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options shared by run, batch and bench that set fields of PipelineConfig / ExportOptions."""
+    from ..pipeline import UNWARP_METHODS
+
+    parser.add_argument("--unwarp", default="ellipsoidal", metavar="METHODS",
+                        help=f"comma-separated unwarp methods to write ({','.join(UNWARP_METHODS)}); "
+                             "default ellipsoidal; 'all' for every method")
+    parser.add_argument("--integration", choices=("least_squares", "two_path"), default=None,
+                        help="depth integration method (default: the config default)")
+    parser.add_argument("--weights", type=Path, default=None,
+                        help="network weights file (default: assets/weights/gradnet.pt)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads for the network")
+    parser.add_argument("--max-megapixels", type=float, default=None,
+                        help="refuse input images above this size (default 50 MP)")
+    parser.add_argument("--no-mesh", action="store_true", help="do not write mesh.ply / mesh.glb")
+    parser.add_argument("--no-minutiae", action="store_true", help="do not extract NBIS minutiae")
+    parser.add_argument("--no-nfiq2", action="store_true", help="do not compute NFIQ2 quality")
+
+
+def config_from_args(args: argparse.Namespace) -> PipelineConfig:
+    """The PipelineConfig the command-line options describe (defaults elsewhere)."""
+    cfg = PipelineConfig()
+    if args.integration:
+        cfg = dataclasses.replace(cfg, integration=dataclasses.replace(cfg.integration, method=args.integration))
+    net = {}
+    if args.weights is not None:
+        net["weights"] = args.weights
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+        net["threads"] = args.threads
+    if net:
+        cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, **net))
+    if args.max_megapixels is not None:
+        if args.max_megapixels <= 0:
+            raise ConfigError(f"--max-megapixels must be > 0, got {args.max_megapixels:g}")
+        cfg = dataclasses.replace(cfg, preprocess=dataclasses.replace(cfg.preprocess,
+                                                                     max_megapixels=args.max_megapixels))
+    return cfg
+
+
+def export_options_from_args(args: argparse.Namespace):
+    """The ExportOptions the command-line options describe."""
+    from ..export import ExportOptions
+    from ..pipeline import UNWARP_METHODS, check_unwarp_method
+
+    names = [m.strip() for m in args.unwarp.split(",") if m.strip()]
+    if names == ["all"]:
+        names = list(UNWARP_METHODS)
+    methods = tuple(dict.fromkeys(check_unwarp_method(m) for m in names))
+    return ExportOptions(methods=methods, mesh=not args.no_mesh, minutiae=not args.no_minutiae,
+                         nfiq2=not args.no_nfiq2)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("image", type=Path, help="contactless photo (PNG, JPEG, BMP, TIFF)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
+    add_config_arguments(parser)
+    parser.add_argument("--quiet", action="store_true", help="print nothing on success")
+
+
+def process_image(image: Path | str, out_dir: Path, config: PipelineConfig, options) -> dict:
+    """Reconstruct ``image`` and write its outputs into ``out_dir``; return the report.
+
+    The one place where a single image is processed (``run`` and each ``batch`` task call it).
+    """
+    from ..export import export_reconstruction
+    from ..pipeline import reconstruct
+
+    rec = reconstruct(image, config)
+    return export_reconstruction(rec, out_dir, options)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..export import error_record, write_errors
+    from ..io import check_writable_dir
+
+    t0 = time.perf_counter()
+    config = config_from_args(args)
+    options = export_options_from_args(args)
+    out = check_writable_dir(args.out)
+    try:
+        report = process_image(args.image, out, config, options)
+    except Finger3DError as err:
+        if not isinstance(err, OutputError):
+            write_errors(out, [error_record(str(args.image), err)], append=True)
+        raise
+    if not args.quiet:
+        t = report["timings_s"]
+        stages = ", ".join(f"{k} {v:.3f}" for k, v in t.items())
+        print(f"{args.image}: wrote {len(report['files'])} files to {out} "
+              f"in {time.perf_counter() - t0:.2f} s ({stages})", file=sys.stdout)
+    return 0

@@ -1,0 +1,299 @@
+"""Writing the outputs of one reconstruction (``finger3d run`` and each image of ``batch``).
+
+Files written in the output folder (every one atomically: temporary name, then rename; the
+``DONE_MARKER`` is written last, so a folder without it is unfinished):
+
+=========================== ===============================================================
+``print_<method>.png``      unwarped print, 8-bit grey, 500 dpi in the PNG pHYs chunk,
+                            background white (``rotate+unwarp`` is written ``rotate_unwarp``)
+``minutiae_<method>.iso``   NBIS (mindtct) minutiae, ISO/IEC 19794-2:2005 record
+``minutiae_<method>.xyt``   the same minutiae, one ``x y theta quality`` line each (NBIS
+                            ``.xyt``: print px, origin top-left, theta deg, quality 0-100)
+``depth.npy``               float32 depth, mm, + away from the camera, NaN outside the finger
+``depth.png``               16-bit depth: 0 = outside, else depth_mm = offset + scale * value;
+                            ``depth_offset_mm``, ``depth_scale_mm`` and ``pixel_mm`` in tEXt
+``maps.npz``                gradient (2,H,W) mm/px, orientation deg, period px, mask, depth,
+                            transform (2x3 input -> preprocessed), input_shape, pixel_mm
+``mesh.ply`` ``mesh.glb``   surface mesh, mm, vertex colours from the photo (trimesh)
+``report.json``             parameters, timings, quality figures, versions, files
+=========================== ===============================================================
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import platform
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .io import (check_writable_dir, encode_png, save_npy_atomic, save_npz_atomic, write_bytes_atomic,
+                 write_json_atomic)
+from .pipeline import Reconstruction, check_unwarp_method, weights_path
+from .units import PIXEL_MM, PRINT_PPI
+
+DONE_MARKER = ".done"
+REPORT_NAME = "report.json"
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """What ``export_reconstruction`` writes beyond the maps and the report."""
+
+    methods: tuple[str, ...] = ("ellipsoidal",)  # unwarp methods to write a print for
+    mesh: bool = True                            # PLY + GLB
+    minutiae: bool = True                        # NBIS ISO template + .xyt per print
+    nfiq2: bool = True                           # NFIQ2 score per print (nbis-py; may be unavailable)
+
+
+def method_file_stem(method: str) -> str:
+    """A file-name-safe spelling of an unwarp method ("rotate+unwarp" -> "rotate_unwarp")."""
+    return method.replace("+", "_")
+
+
+def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
+                          options: ExportOptions = ExportOptions()) -> dict[str, Any]:
+    """Write every output of ``rec`` into ``out_dir``; return the report (also report.json).
+
+    Raises OutputError if the folder cannot be written. The done marker is written last.
+    """
+    methods = tuple(check_unwarp_method(m) for m in options.methods)
+    out = check_writable_dir(out_dir)
+    files: list[str] = []
+    t0 = time.perf_counter()
+    export_timings: dict[str, float] = {}
+
+    def put(name: str, data: bytes) -> None:
+        write_bytes_atomic(out / name, data)
+        files.append(name)
+
+    prints: dict[str, dict[str, Any]] = {}
+    for method in methods:
+        res = rec.unwarp(method)
+        png = print_png(res.image, res.mask)
+        stem = method_file_stem(method)
+        put(f"print_{stem}.png", png)
+        info: dict[str, Any] = {"file": f"print_{stem}.png", "shape": list(np.shape(res.image)),
+                                "seconds": rec.timings.get(f"unwarp:{method}")}
+        if getattr(res, "energy", None) is not None:
+            info["energy"] = float(res.energy)
+        info["period_spread"] = _period_spread(res.image, res.mask)
+        if options.minutiae or options.nfiq2:
+            t = time.perf_counter()
+            template, quality = minutiae(png, options.nfiq2)
+            if options.minutiae:
+                put(f"minutiae_{stem}.iso", template.to_iso())
+                put(f"minutiae_{stem}.xyt", template.to_xyt().encode())
+                info["minutiae"] = len(template)
+            if options.nfiq2:
+                info["nfiq2"] = quality
+            export_timings[f"nbis:{method}"] = time.perf_counter() - t
+        prints[method] = info
+
+    depth = np.asarray(rec.depth, np.float32)
+    save_npy_atomic(out / "depth.npy", depth)
+    files.append("depth.npy")
+    put("depth.png", depth_png(depth))
+    save_npz_atomic(out / "maps.npz", gradient=np.asarray(rec.gradient, np.float32),
+                    orientation=np.asarray(rec.orientation, np.float32),
+                    period=np.asarray(rec.period, np.float32), mask=np.asarray(rec.mask, bool),
+                    depth=depth, transform=np.asarray(rec.transform, np.float64),
+                    input_shape=np.asarray(rec.input_shape, np.int64),
+                    start_xy=np.asarray(rec.start_xy, np.float64), pixel_mm=np.float64(PIXEL_MM))
+    files.append("maps.npz")
+
+    if options.mesh:
+        t = time.perf_counter()
+        mesh = rec.mesh()
+        put("mesh.ply", mesh.export(file_type="ply"))
+        put("mesh.glb", mesh.export(file_type="glb"))
+        export_timings["mesh"] = time.perf_counter() - t
+
+    export_timings["export_total"] = time.perf_counter() - t0
+    report = build_report(rec, prints, export_timings, files + [REPORT_NAME])
+    write_json_atomic(out / REPORT_NAME, report)
+    write_json_atomic(out / DONE_MARKER, {"files": files + [REPORT_NAME], "finished": time.time()})
+    return report
+
+
+ERRORS_NAME = "errors.jsonl"
+
+
+def error_record(source: str | None, err: BaseException) -> dict[str, Any]:
+    """One line of the errors file: image, error type, exit code, one-line message."""
+    from .errors import Finger3DError
+
+    code = err.exit_code if isinstance(err, Finger3DError) else 1
+    message = " ".join(str(err).split()) or type(err).__name__
+    return {"image": None if source is None else str(source), "error": type(err).__name__,
+            "exit_code": int(code), "message": message, "time": time.time()}
+
+
+def write_errors(out_dir: str | Path, records: list[dict[str, Any]], append: bool = False) -> Path:
+    """Write ``records`` as JSON lines to ``out_dir/errors.jsonl`` atomically (or append)."""
+    import json
+
+    path = Path(out_dir) / ERRORS_NAME
+    lines = []
+    if append and path.is_file():
+        lines = path.read_text().splitlines(keepends=True)
+    lines += [json.dumps(r) + "\n" for r in records]
+    return write_bytes_atomic(path, "".join(lines).encode())
+
+
+def is_done(out_dir: str | Path) -> bool:
+    """True if ``out_dir`` holds a finished export (its done marker exists)."""
+    return (Path(out_dir) / DONE_MARKER).is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# Encoders
+# --------------------------------------------------------------------------------------------
+def print_png(image: np.ndarray, mask: np.ndarray | None = None) -> bytes:
+    """An unwarped print as 8-bit PNG bytes, 500 dpi, white (1.0) outside ``mask`` / NaN."""
+    img = np.array(image, dtype=np.float32)
+    img[~np.isfinite(img)] = 1.0
+    if mask is not None:
+        img[~np.asarray(mask, bool)] = 1.0
+    return encode_png(img, dpi=PRINT_PPI, text={"finger3d": __version__, "ppi": f"{PRINT_PPI:g}"})
+
+
+def depth_png(depth: np.ndarray) -> bytes:
+    """16-bit PNG of a depth map (mm, NaN outside): value 0 = outside, else
+    ``depth_mm = depth_offset_mm + depth_scale_mm * value`` (keys stored as PNG text)."""
+    finite = np.isfinite(depth)
+    lo = float(depth[finite].min()) if finite.any() else 0.0
+    hi = float(depth[finite].max()) if finite.any() else 0.0
+    scale = max(hi - lo, 1e-6) / 65534.0
+    offset = lo - scale  # value 1 <-> lo, value 65535 <-> hi
+    q = np.zeros(depth.shape, np.uint16)
+    q[finite] = np.clip(np.rint((depth[finite] - offset) / scale), 1, 65535).astype(np.uint16)
+    return encode_png(q, text={"depth_offset_mm": repr(offset), "depth_scale_mm": repr(scale),
+                               "depth_nodata": "0", "pixel_mm": repr(PIXEL_MM),
+                               "depth_convention": "mm, + away from camera, 0 at apex"})
+
+
+def read_depth_png(path: str | Path) -> np.ndarray:
+    """Inverse of :func:`depth_png`: float32 depth in mm, NaN outside."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        q = np.asarray(im).astype(np.float64)
+        offset, scale = float(im.text["depth_offset_mm"]), float(im.text["depth_scale_mm"])
+    depth = (offset + scale * q).astype(np.float32)
+    depth[q == 0] = np.nan
+    return depth
+
+
+# --------------------------------------------------------------------------------------------
+# NBIS (minutiae, NFIQ2)
+# --------------------------------------------------------------------------------------------
+def minutiae(png: bytes, with_nfiq2: bool = True):
+    """NBIS minutiae (and NFIQ2) of an encoded 500 ppi print, through the project's one NBIS
+    wrapper (:mod:`finger3d.evaluation.matching`).
+
+    Returns ``(Template, quality)`` where quality is ``{"score": 0-100, "status": "ok"}`` or
+    ``{"score": None, "status": "unavailable", ...}`` — NFIQ2 never fails the export.
+    """
+    from .evaluation import matching
+
+    if with_nfiq2:
+        try:
+            template = matching.extract(png, nfiq2=True)
+            q = template.quality
+            return template, {"score": q.score, "status": q.status}
+        except Exception as exc:  # noqa: BLE001 - quality is optional, minutiae are not
+            reason = f"{type(exc).__name__}: {exc}"[:160]
+            return matching.extract(png), {"score": None, "status": "unavailable", "reason": reason}
+    return matching.extract(png), {"score": None, "status": "not computed"}
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------------
+def build_report(rec: Reconstruction, prints: dict, export_timings: dict, files: list[str]) -> dict:
+    """The report.json content: parameters, timings (s), quality, versions, files."""
+    mask = np.asarray(rec.mask, bool)
+    depth = np.asarray(rec.depth, np.float32)
+    finite = np.isfinite(depth)
+    return {
+        "source": rec.source,
+        "finger3d": __version__,
+        "parameters": _jsonable(dataclasses.asdict(rec.config)),
+        "timings_s": {**{k: float(v) for k, v in rec.timings.items()},
+                      **{k: float(v) for k, v in export_timings.items()}},
+        "frames": {
+            "input_shape": list(rec.input_shape),
+            "preprocessed_shape": list(mask.shape),
+            "transform_input_to_preprocessed": np.asarray(rec.transform).tolist(),
+            "pixel_mm": PIXEL_MM, "print_ppi": PRINT_PPI,
+            "start_xy": list(rec.start_xy),
+        },
+        "quality": {
+            "finger_area_mm2": float(mask.sum() * PIXEL_MM ** 2),
+            "depth_range_mm": float(np.ptp(depth[finite])) if finite.any() else None,
+            "period_spread_preprocessed": _period_spread(rec.preprocessed, mask),
+            "yaw_deg": _maybe_float(getattr(rec.prep, "yaw_deg", None)),
+            "input_ridge_period_px": _maybe_float(getattr(rec.prep, "input_ridge_period_px", None)),
+        },
+        "prints": prints,
+        "versions": versions(rec),
+        "files": files,
+    }
+
+
+def _period_spread(image: np.ndarray, mask: np.ndarray) -> float | None:
+    """Coefficient of variation of the local ridge period (lower = more uniform), or None."""
+    try:
+        from .ridges import period_spread
+
+        img = np.nan_to_num(np.asarray(image, np.float32), nan=1.0)
+        return float(period_spread(img, np.asarray(mask, bool)))
+    except Exception:  # noqa: BLE001 - a quality figure never fails the export
+        return None
+
+
+def versions(rec: Reconstruction | None = None) -> dict[str, Any]:
+    """Versions of finger3d, Python and the libraries that shape the output; weights hash."""
+    out: dict[str, Any] = {"finger3d": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "opencv-python-headless", "torch", "scipy", "scikit-image", "trimesh",
+                 "nbis-py", "pillow"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    if rec is not None:
+        path = weights_path(rec.config.network)
+        out["weights"] = {"file": str(path), "sha256": _sha256(str(path.resolve()))}
+    return out
+
+
+@lru_cache(maxsize=8)
+def _sha256(path: str) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _maybe_float(x) -> float | None:
+    try:
+        return None if x is None else float(x)
+    except (TypeError, ValueError):
+        return None
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

@@ -1,0 +1,457 @@
+"""The whole method behind one call: ``reconstruct(image_or_path, config) -> Reconstruction``.
+
+Stages (paper section 3), each written once in its own module and only *called* here:
+
+1. ``load``        – :func:`finger3d.io.load_image` (any dtype / path -> float32 grey [0, 1])
+2. ``preprocess``  – :func:`finger3d.preprocess.preprocess` (segmentation, CLAHE, scale, yaw)
+3. ``network``     – :class:`finger3d.network.infer.GradientEstimator` (orientation, period,
+   gradient in the preprocessed frame)
+4. ``integration`` – :func:`finger3d.surface.integrate.integrate` (depth, mm)
+5. ``unwarp:<method>`` – :func:`finger3d.unwarp.unwarp`, computed lazily on request and cached
+
+All maps of a :class:`Reconstruction` live in the *preprocessed* frame (upright, mean ridge
+period 10 px, 0.05 mm per pixel, see :mod:`finger3d.units`); ``rec.to_input(map_)`` sends any
+of them back to the input photo. ``rec.rerun(new_config)`` re-runs only the stages downstream of
+the first stage whose configuration changed.
+
+Example::
+
+    import finger3d
+    rec = finger3d.reconstruct("finger.png")
+    print(rec.depth.shape, rec.timings)
+    print_500ppi = rec.unwarp("ellipsoidal").image
+
+Every failure a user can cause raises a :class:`finger3d.errors.Finger3DError` subclass with a
+one-line message naming the file; an unexpected failure inside a stage is re-raised as
+:class:`~finger3d.errors.ProcessingError` (the original exception is chained).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from .config import ASSETS_DIR, IntegrationConfig, NetworkConfig, PipelineConfig, UnwarpConfig
+from .errors import Finger3DError, NoFingerError, ProcessingError
+from .io import decode_image, load_image
+from .units import PIXEL_MM
+
+DEFAULT_WEIGHTS = ASSETS_DIR / "weights" / "gradnet.pt"
+UNWARP_METHODS = ("raw", "ellipsoidal", "cylindrical", "nonparametric", "rotate", "rotate+unwarp")
+STAGES = ("load", "preprocess", "network", "integration")  # unwarps are "unwarp:<method>"
+
+# Guards against inputs with no finger (checked before and after preprocessing).
+MIN_GREY_RANGE = 0.04        # p99 - p1 of the input grey levels; below it the image is blank
+MIN_MASK_FRACTION = 0.02     # finger mask / preprocessed frame area
+MIN_MASK_PIXELS = 48 * 48    # preprocessed px (0.05 mm): a finger holds far more than 2.4x2.4 mm
+MIN_RIDGE_BAND_FRACTION = 0.30  # share of the in-mask spectral energy at ridge periods 6-16 px
+MIN_RIDGE_COHERENCE = 0.30      # mean orientation coherence of the structure tensor in the mask
+
+
+# --------------------------------------------------------------------------------------------
+# Result
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Reconstruction:
+    """Everything one photo gives, in the preprocessed frame (0.05 mm per pixel).
+
+    Attributes
+    ----------
+    input_image : float32 (H, W) grey [0, 1], the photo as loaded (input frame)
+    prep : the :class:`finger3d.preprocess.Preprocessed` record (image, mask, grey, transform…)
+    network : the :class:`finger3d.network.infer.NetworkOutput` (orientation, period, gradient)
+    integration : the :class:`finger3d.surface.integrate.Integration` (depth mm, start_xy)
+    config : the :class:`PipelineConfig` that produced this result
+    source : the input path as given, or None for an array
+    timings : seconds per stage (``load``, ``preprocess``, ``network``, ``integration``,
+        ``unwarp:<method>`` once computed); stages reused by :meth:`rerun` keep the time they
+        took when they ran, and are listed in ``reused``
+    """
+
+    input_image: np.ndarray
+    prep: Any
+    network: Any
+    integration: Any
+    config: PipelineConfig
+    source: str | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    reused: tuple[str, ...] = ()
+    _unwarps: dict[str, Any] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+
+    # ---- maps (preprocessed frame) --------------------------------------------------------
+    @property
+    def preprocessed(self) -> np.ndarray:
+        """Enhanced image, float32 [0, 1], preprocessed frame (network and unwarp input)."""
+        return self.prep.image
+
+    @property
+    def grey(self) -> np.ndarray:
+        """Un-enhanced grey image, float32 [0, 1], preprocessed frame (mesh texture)."""
+        return self.prep.grey
+
+    @property
+    def mask(self) -> np.ndarray:
+        """Finger mask, bool, preprocessed frame."""
+        return self.prep.mask
+
+    @property
+    def orientation(self) -> np.ndarray:
+        """Ridge orientation, deg in [0, 180) from +x, CCW as seen on screen; NaN outside."""
+        return self.network.orientation
+
+    @property
+    def period(self) -> np.ndarray:
+        """Ridge period, preprocessed px; NaN outside the mask."""
+        return self.network.period
+
+    @property
+    def gradient(self) -> np.ndarray:
+        """(gx, gy) = d depth / dx, d depth / dy, float32 (2, H, W), mm per preprocessed px."""
+        return self.network.gradient
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Depth, float32 mm, + away from the camera, 0 at ``start_xy``, NaN outside."""
+        return self.integration.depth
+
+    @property
+    def start_xy(self) -> tuple[float, float]:
+        """Integration start point (the apex), (x, y) preprocessed px."""
+        return tuple(self.integration.start_xy)
+
+    @property
+    def transform(self) -> np.ndarray:
+        """2x3 float64 affine, input (x, y, 1) -> preprocessed (x, y) (scale, yaw, crop)."""
+        return self.prep.transform
+
+    @property
+    def input_shape(self) -> tuple[int, int]:
+        """(rows, cols) of the input photo."""
+        return tuple(self.input_image.shape[:2])
+
+    @property
+    def pixel_mm(self) -> float:
+        """Size of one preprocessed pixel, mm (0.05)."""
+        return PIXEL_MM
+
+    @property
+    def total_seconds(self) -> float:
+        """Sum of all recorded stage timings, s."""
+        return float(sum(self.timings.values()))
+
+    # ---- derived products -----------------------------------------------------------------
+    def to_input(self, map_: np.ndarray) -> np.ndarray:
+        """Resample a preprocessed-frame map ((H, W) or (C, H, W)) into the input frame.
+
+        Pixels of the input that fall outside the preprocessed frame are NaN.
+        """
+        from .preprocess import to_input
+
+        return to_input(map_, self.transform, self.input_shape)
+
+    def unwarp(self, method: str = "ellipsoidal"):
+        """The unwarped 500 ppi print for ``method`` (computed on first request, then cached).
+
+        Returns the :class:`finger3d.unwarp.UnwarpResult` (``image``, ``mask``, forward ``u``,
+        ``v`` and backward ``map_x``, ``map_y``). Methods: raw, ellipsoidal, cylindrical,
+        nonparametric, rotate, rotate+unwarp.
+        """
+        method = check_unwarp_method(method)
+        with self._lock:
+            if method not in self._unwarps:
+                key = f"unwarp:{method}"
+                with _stage(key, self.source, self.timings):
+                    from .unwarp import unwarp
+
+                    self._unwarps[method] = unwarp(
+                        self.prep.image, self.gradient, self.mask, method, self.config.unwarp,
+                        depth=self.depth, start=self.start_xy)
+            return self._unwarps[method]
+
+    @property
+    def unwarped_methods(self) -> tuple[str, ...]:
+        """Methods already computed (and cached)."""
+        return tuple(self._unwarps)
+
+    def mesh(self, texture: np.ndarray | None = None):
+        """The surface as a ``trimesh.Trimesh`` in mm, vertex-coloured with the (grey) photo.
+
+        ``texture`` defaults to the un-enhanced grey image in the preprocessed frame.
+        """
+        from .surface.mesh import depth_to_mesh
+
+        with _stage("mesh", self.source, None):
+            return depth_to_mesh(self.depth, self.mask,
+                                 texture=self.grey if texture is None else texture,
+                                 pixel_mm=PIXEL_MM)
+
+    # ---- re-running after a config change -------------------------------------------------
+    def rerun(self, config: PipelineConfig) -> "Reconstruction":
+        """A new result for ``config``, re-running only what the change affects.
+
+        preprocess changed -> everything; network -> network, integration, unwarps;
+        integration -> integration and unwarps; unwarp -> unwarps only (cleared, lazy);
+        nothing changed -> a copy sharing every stage and the unwarp cache.
+        """
+        first = first_changed_stage(self.config, config)
+        if first == "preprocess":
+            return _run(self.input_image, config, self.source, load_seconds=self.timings.get("load", 0.0))
+        timings = {k: v for k, v in self.timings.items() if not k.startswith("unwarp:")}
+        network, integration = self.network, self.integration
+        reused = ["load", "preprocess"]
+        if first == "network":
+            network = _run_network(self.prep, config.network, self.source, timings)
+        else:
+            reused.append("network")
+        if first in ("network", "integration"):
+            integration = _run_integration(self.prep, network, config.integration, self.source, timings)
+        else:
+            reused.append("integration")
+        rec = Reconstruction(self.input_image, self.prep, network, integration, config, self.source,
+                             timings, tuple(reused))
+        if first is None:  # identical config: the unwarps are still valid
+            rec._unwarps = dict(self._unwarps)
+            rec.timings.update({k: v for k, v in self.timings.items() if k.startswith("unwarp:")})
+        return rec
+
+
+def first_changed_stage(old: PipelineConfig, new: PipelineConfig) -> str | None:
+    """The first pipeline stage whose config differs: preprocess, network, integration, unwarp."""
+    for name in ("preprocess", "network", "integration", "unwarp"):
+        if getattr(old, name) != getattr(new, name):
+            return name
+    return None
+
+
+def check_unwarp_method(method: str) -> str:
+    """Validate an unwarp method name (raises ConfigError listing the valid ones)."""
+    from .errors import ConfigError
+
+    if method not in UNWARP_METHODS:
+        raise ConfigError(f"unknown unwarp method {method!r}; choose from {', '.join(UNWARP_METHODS)}")
+    return method
+
+
+# --------------------------------------------------------------------------------------------
+# Entry point
+# --------------------------------------------------------------------------------------------
+def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstruction:
+    """Reconstruct the 3D finger from one contactless photo.
+
+    Parameters
+    ----------
+    image_or_path : a path (PNG, JPEG, BMP, TIFF), encoded image ``bytes``, or an array
+        (grey (H, W) or colour (H, W, 3|4), uint8 / uint16 / float in [0, 1])
+    config : :class:`PipelineConfig` (default: all defaults, shipped weights)
+
+    Returns
+    -------
+    Reconstruction with preprocessed image, mask, orientation, period, gradient and depth
+    (preprocessed frame) and per-stage timings; unwarps are computed on request.
+    """
+    config = PipelineConfig() if config is None else config
+    t0 = time.perf_counter()
+    limit = config.preprocess.max_megapixels
+    if isinstance(image_or_path, (bytes, bytearray, memoryview)):
+        image, name = decode_image(bytes(image_or_path), "<bytes>", limit), "<bytes>"
+    else:
+        image, name = load_image(image_or_path, limit)
+    return _run(image, config, name, load_seconds=time.perf_counter() - t0)
+
+
+def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_seconds: float) -> Reconstruction:
+    timings = {"load": float(load_seconds)}
+    check_not_blank(image, name)
+    prep = _run_preprocess(image, config, name, timings)
+    network = _run_network(prep, config.network, name, timings)
+    integration = _run_integration(prep, network, config.integration, name, timings)
+    return Reconstruction(image, prep, network, integration, config, name, timings)
+
+
+def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None, timings: dict):
+    with _stage("preprocess", name, timings):
+        from .preprocess import preprocess
+
+        prep = preprocess(image, config.preprocess)
+        check_finger(prep.image, prep.mask, name)
+    return prep
+
+
+def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict):
+    estimator = get_estimator(config)
+    with _stage("network", name, timings):
+        out = estimator.predict(prep.image, prep.mask)
+        # pin the NaN-outside-the-mask convention whatever the network returns there
+        masked = {attr: _nan_outside(getattr(out, attr), prep.mask)
+                  for attr in ("orientation", "period", "gradient")
+                  if getattr(out, attr) is not None}  # the "plain" variant has no ori/period
+        if dataclasses.is_dataclass(out):
+            out = dataclasses.replace(out, **masked)
+        else:
+            for attr, arr in masked.items():
+                setattr(out, attr, arr)
+    return out
+
+
+def _nan_outside(arr: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """float32 copy of a (H, W) or (C, H, W) map with NaN outside ``mask``."""
+    out = np.array(arr, dtype=np.float32)
+    out[..., ~mask] = np.nan
+    return out
+
+
+def _run_integration(prep, network, config: IntegrationConfig, name: str | None, timings: dict):
+    with _stage("integration", name, timings):
+        from .surface.integrate import integrate
+
+        start = _centroid_start(prep.mask) if config.start == "centroid" else None
+        gx, gy = network.gradient[0], network.gradient[1]
+        return integrate(gx, gy, prep.mask, method=config.method, start=start)
+
+
+def _centroid_start(mask: np.ndarray) -> tuple[float, float]:
+    """The in-mask pixel closest to the mask centroid, (x, y) px."""
+    ys, xs = np.nonzero(mask)
+    cx, cy = xs.mean(), ys.mean()
+    i = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
+    return float(xs[i]), float(ys[i])
+
+
+@contextmanager
+def _stage(stage: str, name: str | None, timings: dict | None) -> Iterator[None]:
+    """Time a stage into ``timings[stage]`` (s); turn unexpected errors into ProcessingError."""
+    t0 = time.perf_counter()
+    try:
+        yield
+    except Finger3DError:
+        raise
+    except MemoryError:
+        raise ProcessingError(f"{stage}: out of memory", name) from None
+    except Exception as exc:  # noqa: BLE001 - a stage bug must not crash a batch of thousands
+        msg = " ".join(str(exc).split())[:200]
+        raise ProcessingError(f"{stage} failed: {type(exc).__name__}: {msg}", name) from exc
+    finally:
+        if timings is not None:
+            timings[stage] = time.perf_counter() - t0
+
+
+# --------------------------------------------------------------------------------------------
+# No-finger guards
+# --------------------------------------------------------------------------------------------
+def check_not_blank(image: np.ndarray, name: str | None) -> None:
+    """Raise NoFingerError for an image of (nearly) one grey level (all black, all white…)."""
+    lo, hi = np.percentile(image[::2, ::2], [1, 99])
+    if hi - lo < MIN_GREY_RANGE:
+        level = float(np.median(image))
+        kind = "all black" if level < 0.1 else "all white" if level > 0.9 else "uniform grey"
+        raise NoFingerError(f"no finger: the image is blank ({kind}, grey levels {lo:.3f}-{hi:.3f})", name)
+
+
+def ridge_evidence(image: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
+    """(band_fraction, coherence) of a preprocessed image inside its mask.
+
+    band_fraction: share of the in-mask spectral energy (periods 2.5-100 px) at ridge periods
+    6-16 px (the preprocessed frame has a 10 px mean period). coherence: mean structure-tensor
+    coherence in [0, 1] (1 = one clean orientation). A fingerprint scores high on both; noise has
+    a flat spectrum and low coherence, a smooth ramp has no ridge-band energy.
+    """
+    import cv2
+
+    ys, xs = np.nonzero(mask)
+    crop = np.s_[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
+    img = np.asarray(image, np.float32)[crop]
+    m = mask[crop].astype(np.float32)
+    mean = float((img * m).sum() / max(m.sum(), 1.0))
+    win = cv2.GaussianBlur(m, (0, 0), 4.0) * m  # soft in-mask window, kills the mask edge
+    f = np.fft.fft2((img - mean) * win)
+    power = np.abs(f) ** 2
+    fy = np.fft.fftfreq(img.shape[0])[:, None]
+    fx = np.fft.fftfreq(img.shape[1])[None, :]
+    r = np.hypot(fy, fx)
+    total = power[(r > 1 / 100) & (r < 1 / 2.5)].sum()
+    band = power[(r >= 1 / 16) & (r <= 1 / 6)].sum()
+    band_fraction = float(band / total) if total > 0 else 0.0
+
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), 6.0)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), 6.0)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), 6.0)
+    num = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2)
+    den = jxx + jyy
+    inside = (m > 0) & (den > 1e-12)
+    coherence = float(np.mean(num[inside] / den[inside])) if inside.any() else 0.0
+    return band_fraction, coherence
+
+
+def check_finger(image: np.ndarray, mask: np.ndarray, name: str | None) -> None:
+    """Raise NoFingerError unless the preprocessed image holds a finger with a ridge pattern."""
+    area = int(np.count_nonzero(mask))
+    if area < MIN_MASK_PIXELS or area < MIN_MASK_FRACTION * mask.size:
+        raise NoFingerError(f"no finger found (segmented region of {area} px is too small)", name)
+    band, coherence = ridge_evidence(image, mask)
+    if band < MIN_RIDGE_BAND_FRACTION or coherence < MIN_RIDGE_COHERENCE:
+        raise NoFingerError(
+            f"no fingerprint ridge pattern found (ridge-band energy {band:.2f}, minimum "
+            f"{MIN_RIDGE_BAND_FRACTION}; orientation coherence {coherence:.2f}, minimum "
+            f"{MIN_RIDGE_COHERENCE})", name)
+
+
+# --------------------------------------------------------------------------------------------
+# Weights cache (per process, keyed by the weights file; thread-safe)
+# --------------------------------------------------------------------------------------------
+_ESTIMATORS: dict[tuple, Any] = {}
+_ESTIMATORS_LOCK = threading.Lock()
+
+
+def weights_path(config: NetworkConfig) -> Path:
+    """The weights file a network config uses (the shipped one when ``config.weights`` is None)."""
+    return Path(config.weights) if config.weights is not None else DEFAULT_WEIGHTS
+
+
+def get_estimator(config: NetworkConfig):
+    """A loaded :class:`GradientEstimator` for ``config``, shared per weights file and content.
+
+    The key includes the file's size and modification time, so a replaced file is reloaded.
+    Missing or corrupt weights raise WeightsError naming the file.
+    """
+    from .network.infer import GradientEstimator
+
+    path = weights_path(config).resolve()
+    try:
+        st = os.stat(path)
+        stamp = (st.st_size, st.st_mtime_ns)
+    except OSError:
+        stamp = None  # let the estimator raise its WeightsError naming the file
+    key = (str(path), stamp, int(config.threads))
+    with _ESTIMATORS_LOCK:
+        est = _ESTIMATORS.get(key)
+        if est is None:
+            est = _make_estimator(GradientEstimator, path, config)
+            _ESTIMATORS[key] = est
+    return est
+
+
+def _make_estimator(cls, path: Path, config: NetworkConfig):
+    from .errors import WeightsError
+
+    try:
+        return cls(weights_path=path, threads=config.threads)
+    except Finger3DError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - torch raises assorted errors on a bad file
+        raise WeightsError(f"cannot load network weights ({type(exc).__name__})", path) from exc
+
+
+def clear_estimator_cache() -> None:
+    """Forget loaded networks (frees their memory)."""
+    with _ESTIMATORS_LOCK:
+        _ESTIMATORS.clear()
