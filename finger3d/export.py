@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
+import json
 import platform
 import time
 from dataclasses import dataclass
@@ -33,8 +35,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .io import (check_writable_dir, encode_png, save_npy_atomic, save_npz_atomic, write_bytes_atomic,
-                 write_json_atomic)
+from .io import _json_default, check_writable_dir, encode_png, write_bytes_atomic, write_json_atomic
 from .pipeline import Reconstruction, check_unwarp_method, weights_path
 from .units import PIXEL_MM, PRINT_PPI
 
@@ -61,24 +62,37 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
                           options: ExportOptions = ExportOptions()) -> dict[str, Any]:
     """Write every output of ``rec`` into ``out_dir``; return the report (also report.json).
 
-    Raises OutputError if the folder cannot be written. The done marker is written last.
+    Everything is computed in memory first, so a failing step writes nothing; then each file is
+    written atomically and the done marker last. Raises OutputError if the folder cannot be
+    written (files of this export already written are then removed).
     """
-    methods = tuple(check_unwarp_method(m) for m in options.methods)
+    files, report = render_outputs(rec, options)
     out = check_writable_dir(out_dir)
-    files: list[str] = []
+    written: list[Path] = []
+    try:
+        for name, data in files.items():
+            written.append(write_bytes_atomic(out / name, data))
+        write_json_atomic(out / DONE_MARKER, {"files": list(files), "finished": time.time()})
+    except BaseException:
+        for p in written:
+            p.unlink(missing_ok=True)
+        raise
+    return report
+
+
+def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
+                   ) -> tuple[dict[str, bytes], dict[str, Any]]:
+    """All output files of ``rec`` as ``{file name: bytes}`` (report.json last) and the report."""
+    methods = tuple(check_unwarp_method(m) for m in options.methods)
+    files: dict[str, bytes] = {}
     t0 = time.perf_counter()
     export_timings: dict[str, float] = {}
-
-    def put(name: str, data: bytes) -> None:
-        write_bytes_atomic(out / name, data)
-        files.append(name)
-
     prints: dict[str, dict[str, Any]] = {}
     for method in methods:
         res = rec.unwarp(method)
         png = print_png(res.image, res.mask)
         stem = method_file_stem(method)
-        put(f"print_{stem}.png", png)
+        files[f"print_{stem}.png"] = png
         info: dict[str, Any] = {"file": f"print_{stem}.png", "shape": list(np.shape(res.image)),
                                 "seconds": rec.timings.get(f"unwarp:{method}")}
         if getattr(res, "energy", None) is not None:
@@ -88,8 +102,8 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
             t = time.perf_counter()
             template, quality = minutiae(png, options.nfiq2)
             if options.minutiae:
-                put(f"minutiae_{stem}.iso", template.to_iso())
-                put(f"minutiae_{stem}.xyt", template.to_xyt().encode())
+                files[f"minutiae_{stem}.iso"] = bytes(template.to_iso())
+                files[f"minutiae_{stem}.xyt"] = template.to_xyt().encode()
                 info["minutiae"] = len(template)
             if options.nfiq2:
                 info["nfiq2"] = quality
@@ -97,29 +111,39 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
         prints[method] = info
 
     depth = np.asarray(rec.depth, np.float32)
-    save_npy_atomic(out / "depth.npy", depth)
-    files.append("depth.npy")
-    put("depth.png", depth_png(depth))
-    save_npz_atomic(out / "maps.npz", gradient=np.asarray(rec.gradient, np.float32),
-                    orientation=np.asarray(rec.orientation, np.float32),
-                    period=np.asarray(rec.period, np.float32), mask=np.asarray(rec.mask, bool),
-                    depth=depth, transform=np.asarray(rec.transform, np.float64),
-                    input_shape=np.asarray(rec.input_shape, np.int64),
-                    start_xy=np.asarray(rec.start_xy, np.float64), pixel_mm=np.float64(PIXEL_MM))
-    files.append("maps.npz")
+    files["depth.npy"] = _npy_bytes(depth)
+    files["depth.png"] = depth_png(depth)
+    maps = {"gradient": rec.gradient, "orientation": rec.orientation, "period": rec.period}
+    maps = {k: np.asarray(v, np.float32) for k, v in maps.items() if v is not None}
+    files["maps.npz"] = _npz_bytes(
+        **maps, mask=np.asarray(rec.mask, bool), depth=depth,
+        transform=np.asarray(rec.transform, np.float64),
+        input_shape=np.asarray(rec.input_shape, np.int64),
+        start_xy=np.asarray(rec.start_xy, np.float64), pixel_mm=np.float64(PIXEL_MM))
 
     if options.mesh:
         t = time.perf_counter()
         mesh = rec.mesh()
-        put("mesh.ply", mesh.export(file_type="ply"))
-        put("mesh.glb", mesh.export(file_type="glb"))
+        files["mesh.ply"] = mesh.export(file_type="ply")
+        files["mesh.glb"] = mesh.export(file_type="glb")
         export_timings["mesh"] = time.perf_counter() - t
 
     export_timings["export_total"] = time.perf_counter() - t0
-    report = build_report(rec, prints, export_timings, files + [REPORT_NAME])
-    write_json_atomic(out / REPORT_NAME, report)
-    write_json_atomic(out / DONE_MARKER, {"files": files + [REPORT_NAME], "finished": time.time()})
-    return report
+    report = build_report(rec, prints, export_timings, list(files) + [REPORT_NAME])
+    files[REPORT_NAME] = json.dumps(report, indent=2, default=_json_default).encode()
+    return files, report
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def _npz_bytes(**arrays) -> bytes:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
 
 
 ERRORS_NAME = "errors.jsonl"
@@ -137,13 +161,11 @@ def error_record(source: str | None, err: BaseException) -> dict[str, Any]:
 
 def write_errors(out_dir: str | Path, records: list[dict[str, Any]], append: bool = False) -> Path:
     """Write ``records`` as JSON lines to ``out_dir/errors.jsonl`` atomically (or append)."""
-    import json
-
     path = Path(out_dir) / ERRORS_NAME
     lines = []
     if append and path.is_file():
         lines = path.read_text().splitlines(keepends=True)
-    lines += [json.dumps(r) + "\n" for r in records]
+    lines += [json.dumps(r, default=_json_default) + "\n" for r in records]
     return write_bytes_atomic(path, "".join(lines).encode())
 
 

@@ -270,6 +270,7 @@ def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstr
 def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_seconds: float) -> Reconstruction:
     timings = {"load": float(load_seconds)}
     check_not_blank(image, name)
+    get_estimator(config.network)  # bad weights fail before any work on the image
     prep = _run_preprocess(image, config, name, timings)
     network = _run_network(prep, config.network, name, timings)
     integration = _run_integration(prep, network, config.integration, name, timings)
