@@ -1,0 +1,172 @@
+"""HTML for the 2D panels (maps, error heatmaps, unwarps, timings) from a :class:`Result`.
+
+Each picture is an ``<img>`` with a lossless PNG data URI inside a ``<figure data-panel=...>``
+so the page (and the browser tests) can find it by name.
+"""
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+
+from . import adapter, imaging
+from .results import Result, UnwarpCard
+
+MAX_PANEL_PX = 900  # maps are shrunk to this width before sending (unwarps are sent at full size)
+
+UNWARP_TITLES = {
+    "raw": "raw", "cylindrical": "cylindrical", "ellipsoidal": "ellipsoidal",
+    "nonparametric": "non-parametric", "rotate": "rotate", "rotate+unwarp": "rotate + unwarp",
+}
+
+
+def figure(name: str, rgb: np.ndarray, title: str, lines: tuple[str, ...] = ()) -> str:
+    """One captioned picture."""
+    cap = "".join(f"<div>{html.escape(t)}</div>" for t in lines)
+    return (f'<figure data-panel="{html.escape(name)}" style="margin:0">'
+            f'<img alt="{html.escape(title)}" src="{imaging.data_uri(rgb)}" '
+            f'style="width:100%;image-rendering:auto;border:1px solid #ddd"/>'
+            f'<figcaption style="font-size:12px;line-height:1.3">'
+            f'<b>{html.escape(title)}</b>{cap}</figcaption></figure>')
+
+
+def grid(cells: list[str], columns: int) -> str:
+    """Cells in a CSS grid of ``columns`` equal columns."""
+    return (f'<div style="display:grid;grid-template-columns:repeat({columns},minmax(0,1fr));'
+            f'gap:8px;padding:4px">{"".join(cells)}</div>')
+
+
+def note(text: str) -> str:
+    """A grey explanatory line."""
+    return f'<div style="color:#666;font-size:12px;padding:4px">{html.escape(text)}</div>'
+
+
+def _map_picture(values: np.ndarray, cmap: str, unit: str, symmetric: bool = False,
+                 vrange: tuple[float, float] | None = None, text: str | None = None) -> np.ndarray:
+    rgb, rng = imaging.colorize(values, cmap, vrange=vrange, symmetric=symmetric)
+    rgb = imaging.fit_width(rgb, MAX_PANEL_PX)
+    if text:
+        rgb = imaging.caption(rgb, text)
+    return imaging.with_colorbar(rgb, cmap, rng, unit)
+
+
+def input_picture(result: Result) -> np.ndarray:
+    """The photo with the finger outline (input frame)."""
+    rgb = imaging.grey_rgb(result.source.image)
+    mask = adapter.input_mask_of(result.rec)
+    if mask is not None and mask.shape == rgb.shape[:2]:
+        rgb = imaging.draw_mask_outline(rgb, mask, thickness=max(2, rgb.shape[1] // 300))
+    return imaging.fit_width(rgb, MAX_PANEL_PX)
+
+
+def preprocessed_picture(result: Result) -> np.ndarray:
+    """Enhanced upright image with the segmentation (green) and the central period disk (red)."""
+    rec = result.rec
+    rgb = imaging.draw_mask_outline(imaging.grey_rgb(rec.preprocessed), rec.mask)
+    disk = adapter.disk_of(rec)
+    if disk is not None:
+        rgb = imaging.draw_circle(rgb, disk[0], disk[1])
+    return imaging.fit_width(rgb, MAX_PANEL_PX)
+
+
+def maps_html(result: Result, columns: int = 2) -> str:
+    """Input, preprocessed, orientation, period, gradient and depth panels."""
+    rec = result.rec
+    yaw = adapter.yaw_of(rec)
+    yaw_txt = f"yaw {yaw:+.1f} deg" if yaw is not None else ""
+    disk = adapter.disk_of(rec)
+    cells = [
+        figure("input", input_picture(result), "input photo",
+               (f"{result.source.image.shape[1]}x{result.source.image.shape[0]} px; "
+                "green: segmentation",)),
+        figure("preprocessed", preprocessed_picture(result), "preprocessed (upright, 10 px period)",
+               (f"{yaw_txt}; red: central period disk"
+                + (f" r={disk[1]:.0f} px" if disk else ""),)),
+        figure("orientation", _map_picture(rec.orientation, "twilight", "deg", vrange=(0.0, 180.0)),
+               "ridge orientation", ("deg from +x, CCW on screen",)),
+        figure("period", _map_picture(rec.period, "viridis", "px"), "ridge period",
+               (f"mean {np.nanmean(rec.period):.2f} px",)),
+        figure("gradient-x", _map_picture(rec.gradient[0], "coolwarm", "mm/px", symmetric=True),
+               "gradient gx = d depth / dx", ()),
+        figure("gradient-y", _map_picture(rec.gradient[1], "coolwarm", "mm/px", symmetric=True),
+               "gradient gy = d depth / dy", ()),
+        figure("depth", _map_picture(rec.depth, "magma", "mm"), "depth",
+               (f"0 at the apex, max {np.nanmax(rec.depth):.2f} mm",)),
+    ]
+    return grid(cells, columns)
+
+
+def errors_html(result: Result, columns: int = 2) -> str:
+    """Error heatmaps with colour bar and RMSE, or a note when there is no ground truth."""
+    if result.source.truth is None:
+        return note("No ground truth for this image: error maps are shown for synthetic samples.")
+    if not result.errors and not any(c.position_error is not None for c in result.unwarps.values()):
+        return note("Ground truth is present but could not be brought to the preprocessed frame.")
+    cells = []
+    for name, em in result.errors.items():
+        text = f"RMSE {em.rmse:.3g} {em.unit}"
+        pic = _map_picture(em.values, "coolwarm" if name == "depth error" else "inferno", em.unit,
+                           symmetric=name == "depth error", text=text)
+        cells.append(figure(name.replace(" ", "-"), pic, name, (text,)))
+    for method, card in result.unwarps.items():
+        if card.position_error is None:
+            continue
+        from .results import rmse
+
+        text = f"RMSE {rmse(card.position_error):.3g} mm"
+        pic = _map_picture(card.position_error, "inferno", "mm", text=text)
+        cells.append(figure(f"unwarp-error-{method}", pic,
+                            f"unwarp position error, {UNWARP_TITLES[method]}", (text,)))
+    return grid(cells, columns)
+
+
+def unwarp_picture(card: UnwarpCard, minutiae: bool) -> np.ndarray:
+    """The print (white outside its mask) with the minutiae drawn when asked."""
+    img = card.image.copy()
+    if card.mask is not None:
+        img[~np.asarray(card.mask, bool)] = 1.0
+    rgb = imaging.grey_rgb(img)
+    if minutiae and card.minutiae is not None and len(card.minutiae):
+        rgb = imaging.draw_points(rgb, card.minutiae[:, :2], card.minutiae[:, 2])
+    return rgb
+
+
+def _fmt_optional(value, fmt: str, missing: str = "n/a") -> str:
+    return missing if value is None or (isinstance(value, float) and math.isnan(value)) else fmt.format(value)
+
+
+def unwarps_html(result: Result | None, methods: tuple[str, ...], columns: int, minutiae: bool,
+                 has_reference: bool) -> str:
+    """The unwarped prints side by side, each with time, period spread and NBIS score."""
+    cells = []
+    for method in methods:
+        title = UNWARP_TITLES.get(method, method)
+        card = result.unwarps.get(method) if result is not None else None
+        if card is None:
+            cells.append(f'<div data-panel="unwarp-{method}" style="color:#888;padding:20px;'
+                         f'border:1px dashed #ccc">{html.escape(title)}: computing…</div>')
+            continue
+        if card.image is None:
+            cells.append(f'<div data-panel="unwarp-{method}" style="color:#b00;padding:8px">'
+                         f'{html.escape(title)} failed: {html.escape(card.error or "")}</div>')
+            continue
+        score = (_fmt_optional(card.score, "NBIS {} vs reference") if has_reference
+                 else "no reference print")
+        lines = (f"{card.seconds:.2f} s; period spread {_fmt_optional(card.spread, '{:.3f}')}",
+                 score + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
+        cells.append(figure(f"unwarp-{method}", unwarp_picture(card, minutiae), title, lines))
+    return grid(cells, columns)
+
+
+def timings_html(result: Result) -> str:
+    """Stage timings table (s), with the stages a re-run reused marked."""
+    reused = set(getattr(result.rec, "reused", ()) or ())
+    rows = "".join(
+        f"<tr><td>{html.escape(k)}</td><td style='text-align:right'>{v:.3f}</td>"
+        f"<td style='color:#888'>{'reused' if k in reused else ''}</td></tr>"
+        for k, v in result.timings.items())
+    return (f'<table data-panel="timings" style="font-size:12px;width:100%">'
+            f"<tr><th align=left>stage</th><th align=right>s</th><th></th></tr>{rows}"
+            f"<tr><td><b>total</b></td><td style='text-align:right'><b>"
+            f"{sum(result.timings.values()):.3f}</b></td><td></td></tr></table>")

@@ -1,0 +1,117 @@
+"""The 3D view of one client: the reconstructed mesh (mm), optional true surface, axes, scale bar.
+
+Scene units are millimetres. The camera looks along +z (depth increases away from it) with
+image rows pointing down, as in the photo.
+"""
+from __future__ import annotations
+
+import numpy as np
+import viser
+
+from . import adapter, imaging
+from .results import Result
+
+COLOUR_MODES = ("photo", "depth", "depth error")
+SCALE_BAR_MM = 10.0
+
+
+def _coloured_mesh(result: Result, mode: str):
+    """``rec.mesh()`` textured with the photo, or with a colour-mapped depth / error map."""
+    rec = result.rec
+    if mode == "photo":
+        return rec.mesh()
+    values = rec.depth if mode == "depth" else result.errors.get("depth error")
+    if values is None:
+        return rec.mesh()
+    values = values if isinstance(values, np.ndarray) else values.values
+    rgb, _ = imaging.colorize(values, "magma" if mode == "depth" else "coolwarm",
+                              symmetric=mode != "depth")
+    try:
+        return rec.mesh(texture=rgb.astype(np.float32) / 255.0)
+    except Exception:  # noqa: BLE001 - a grey-only mesher: colour the vertices by depth instead
+        mesh = rec.mesh()
+        z = np.asarray(mesh.vertices)[:, 2]
+        vc, _ = imaging.colorize(z, "magma")
+        mesh.visual.vertex_colors = np.concatenate([vc, np.full((len(z), 1), 255, np.uint8)], 1)
+        return mesh
+
+
+def double_sided(mesh):
+    """A copy of ``mesh`` with every face also present with reversed winding.
+
+    viser draws GLB meshes front faces only; a finger seen from behind would vanish.
+    """
+    import trimesh
+
+    faces = np.asarray(mesh.faces)
+    both = np.concatenate([faces, faces[:, ::-1]])
+    out = trimesh.Trimesh(np.asarray(mesh.vertices), both, process=False)
+    colors = getattr(mesh.visual, "vertex_colors", None)
+    if colors is not None and len(colors) == len(mesh.vertices):
+        out.visual.vertex_colors = colors
+    return out
+
+
+class SceneView:
+    """Owns the scene nodes of one client."""
+
+    def __init__(self, client: viser.ClientHandle) -> None:
+        self.client = client
+        self.scene = client.scene
+        self.scene.set_up_direction("-y")
+        self._framed_for: int | None = None
+
+    def show(self, result: Result, mode: str, show_truth: bool) -> dict:
+        """Replace the meshes; returns a few facts (vertex count, extent) for the status line."""
+        mesh = _coloured_mesh(result, mode)
+        verts = np.asarray(mesh.vertices)
+        lo, hi = verts.min(0), verts.max(0)
+        centre = (lo + hi) / 2
+        self.scene.add_mesh_trimesh("/finger/mesh", double_sided(mesh))
+        width = float(hi[0] - lo[0])
+        truth_shown = False
+        if show_truth and result.truth_maps is not None and "depth" in result.truth_maps:
+            tmesh = adapter.truth_mesh(result.truth_maps["depth"], result.rec.mask,
+                                       texture=getattr(result.rec, "grey", None))
+            if tmesh is not None:
+                self.scene.add_mesh_trimesh("/finger/truth", double_sided(tmesh),
+                                            position=(width + 4.0, 0.0, 0.0))
+                self.scene.add_label("/finger/truth_label", "true surface",
+                                     position=(width * 1.5 + 4.0, lo[1] - 1.0, 0.0))
+                truth_shown = True
+        if not truth_shown:
+            self._remove("/finger/truth")
+            self._remove("/finger/truth_label")
+        self._decorate(lo, hi)
+        key = id(result.source)
+        if self._framed_for != key:  # new photo: frame the camera on it once
+            self._framed_for = key
+            span = float(np.max(hi - lo))
+            cam = self.client.camera
+            cam.up_direction = (0.0, -1.0, 0.0)
+            cam.position = (float(centre[0]), float(centre[1]), float(lo[2] - 2.4 * span))
+            cam.look_at = tuple(float(c) for c in centre)  # after position: it keeps look_at
+        return {"vertices": len(verts), "faces": len(mesh.faces), "extent_mm": (hi - lo).tolist(),
+                "truth_shown": truth_shown, "mesh": mesh}
+
+    def _decorate(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Axes (x right, y down, z away; mm) by the top-left corner and a 10 mm scale bar under the finger."""
+        corner = (float(lo[0]) - 2.0, float(lo[1]) - 2.0, 0.0)
+        self.scene.add_frame("/axes", axes_length=3.0, axes_radius=0.12, origin_radius=0.25,
+                             position=corner)
+        self.scene.add_label("/axes/label", "x, y, z (mm)", position=(0.0, -1.0, 0.0))
+        y = float(hi[1] + 2.0)
+        x0 = float(lo[0])
+        pts = np.array([[[x0, y, 0.0], [x0 + SCALE_BAR_MM, y, 0.0]],
+                        [[x0, y - 0.6, 0.0], [x0, y + 0.6, 0.0]],
+                        [[x0 + SCALE_BAR_MM, y - 0.6, 0.0], [x0 + SCALE_BAR_MM, y + 0.6, 0.0]]],
+                       np.float32)
+        self.scene.add_line_segments("/scalebar", pts, colors=(20, 20, 20), thickness=0.25)
+        self.scene.add_label("/scalebar/label", f"{SCALE_BAR_MM:g} mm",
+                             position=(x0 + SCALE_BAR_MM / 2, y + 1.0, 0.0))
+
+    def _remove(self, name: str) -> None:
+        try:
+            self.scene.remove_by_name(name)
+        except Exception:  # noqa: BLE001 - not there
+            pass
