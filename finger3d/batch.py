@@ -186,6 +186,9 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
     config = PipelineConfig() if config is None else config
     config = replace(config, network=replace(config.network, threads=1))
     out = check_writable_dir(out_dir)
+    from .pipeline import get_estimator
+
+    get_estimator(config.network)  # bad weights stop the batch once, before any image
     remove_stale_temporaries(out)
     items = list(items)
     summary = BatchSummary(total=len(items))

@@ -45,14 +45,14 @@ from .units import PIXEL_MM
 
 DEFAULT_WEIGHTS = ASSETS_DIR / "weights" / "gradnet.pt"
 UNWARP_METHODS = ("raw", "ellipsoidal", "cylindrical", "nonparametric", "rotate", "rotate+unwarp")
-STAGES = ("load", "preprocess", "network", "integration")  # unwarps are "unwarp:<method>"
+STAGES = ("load", "preprocess", "finger_check", "network", "integration")  # unwarps are "unwarp:<method>"
 
 # Guards against inputs with no finger (checked before and after preprocessing).
 MIN_GREY_RANGE = 0.04        # p99 - p1 of the input grey levels; below it the image is blank
 MIN_MASK_FRACTION = 0.02     # finger mask / preprocessed frame area
 MIN_MASK_PIXELS = 48 * 48    # preprocessed px (0.05 mm): a finger holds far more than 2.4x2.4 mm
-MIN_RIDGE_BAND_FRACTION = 0.30  # share of the in-mask spectral energy at ridge periods 6-16 px
-MIN_RIDGE_COHERENCE = 0.30      # mean orientation coherence of the structure tensor in the mask
+MIN_RIDGE_IN_BAND = 0.5      # share of local periods at the ridge scale (see ridge_evidence)
+MIN_RIDGE_COHERENCE = 0.45   # mean orientation coherence of the structure tensor in the mask
 
 
 # --------------------------------------------------------------------------------------------
@@ -270,7 +270,6 @@ def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstr
 def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_seconds: float) -> Reconstruction:
     timings = {"load": float(load_seconds)}
     check_not_blank(image, name)
-    get_estimator(config.network)  # bad weights fail before any work on the image
     prep = _run_preprocess(image, config, name, timings)
     network = _run_network(prep, config.network, name, timings)
     integration = _run_integration(prep, network, config.integration, name, timings)
@@ -282,6 +281,7 @@ def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None,
         from .preprocess import preprocess
 
         prep = preprocess(image, config.preprocess)
+    with _stage("finger_check", name, timings):
         check_finger(prep.image, prep.mask, name)
     return prep
 
@@ -357,40 +357,31 @@ def check_not_blank(image: np.ndarray, name: str | None) -> None:
 
 
 def ridge_evidence(image: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
-    """(band_fraction, coherence) of a preprocessed image inside its mask.
+    """(in_band, coherence) of a preprocessed image (mean ridge period 10 px) inside its mask.
 
-    band_fraction: share of the in-mask spectral energy (periods 2.5-100 px) at ridge periods
-    6-16 px (the preprocessed frame has a 10 px mean period). coherence: mean structure-tensor
-    coherence in [0, 1] (1 = one clean orientation). A fingerprint scores high on both; noise has
-    a flat spectrum and low coherence, a smooth ramp has no ridge-band energy.
+    Computed at half resolution (period ~5 px) for speed, with the estimators of
+    :mod:`finger3d.ridges`. ``in_band``: share of 16x16-block local-Fourier periods within
+    6-16 preprocessed px (ridges at the expected scale). ``coherence``: mean structure-tensor
+    coherence in [0, 1] (one clean local orientation). A fingerprint scores high on both (real
+    ds1 / FVC2002 views: in_band >= 0.68, coherence >= 0.59); white or blurred noise has low
+    coherence (<= 0.30), a smooth ramp or a blank disk has almost no ridge-scale energy.
     """
     import cv2
 
-    ys, xs = np.nonzero(mask)
-    crop = np.s_[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
-    img = np.asarray(image, np.float32)[crop]
-    m = mask[crop].astype(np.float32)
-    mean = float((img * m).sum() / max(m.sum(), 1.0))
-    win = cv2.GaussianBlur(m, (0, 0), 4.0) * m  # soft in-mask window, kills the mask edge
-    f = np.fft.fft2((img - mean) * win)
-    power = np.abs(f) ** 2
-    fy = np.fft.fftfreq(img.shape[0])[:, None]
-    fx = np.fft.fftfreq(img.shape[1])[None, :]
-    r = np.hypot(fy, fx)
-    total = power[(r > 1 / 100) & (r < 1 / 2.5)].sum()
-    band = power[(r >= 1 / 16) & (r <= 1 / 6)].sum()
-    band_fraction = float(band / total) if total > 0 else 0.0
+    from .ridges import block_spectra, orientation_field
 
-    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-    jxx = cv2.GaussianBlur(gx * gx, (0, 0), 6.0)
-    jyy = cv2.GaussianBlur(gy * gy, (0, 0), 6.0)
-    jxy = cv2.GaussianBlur(gx * gy, (0, 0), 6.0)
-    num = np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2)
-    den = jxx + jyy
-    inside = (m > 0) & (den > 1e-12)
-    coherence = float(np.mean(num[inside] / den[inside])) if inside.any() else 0.0
-    return band_fraction, coherence
+    h, w = mask.shape
+    size = (max(w // 2, 8), max(h // 2, 8))
+    small = cv2.resize(np.asarray(image, np.float32), size, interpolation=cv2.INTER_AREA)
+    m = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    bs = block_spectra(small, m, block_px=16, step_px=16, min_period_px=2.0, max_period_px=15.0)
+    per = bs.period[np.isfinite(bs.period)]
+    in_band = float(np.mean((per >= 3.0) & (per <= 8.0))) if per.size else 0.0
+    _, coh = orientation_field(small, m, gradient_sigma_px=0.5, smoothing_sigma_px=5.0,
+                               return_coherence=True)
+    vals = coh[m & np.isfinite(coh)]
+    coherence = float(vals.mean()) if vals.size else 0.0
+    return in_band, coherence
 
 
 def check_finger(image: np.ndarray, mask: np.ndarray, name: str | None) -> None:
@@ -398,11 +389,11 @@ def check_finger(image: np.ndarray, mask: np.ndarray, name: str | None) -> None:
     area = int(np.count_nonzero(mask))
     if area < MIN_MASK_PIXELS or area < MIN_MASK_FRACTION * mask.size:
         raise NoFingerError(f"no finger found (segmented region of {area} px is too small)", name)
-    band, coherence = ridge_evidence(image, mask)
-    if band < MIN_RIDGE_BAND_FRACTION or coherence < MIN_RIDGE_COHERENCE:
+    in_band, coherence = ridge_evidence(image, mask)
+    if in_band < MIN_RIDGE_IN_BAND or coherence < MIN_RIDGE_COHERENCE:
         raise NoFingerError(
-            f"no fingerprint ridge pattern found (ridge-band energy {band:.2f}, minimum "
-            f"{MIN_RIDGE_BAND_FRACTION}; orientation coherence {coherence:.2f}, minimum "
+            f"no fingerprint ridge pattern found (ridge-scale share {in_band:.2f}, minimum "
+            f"{MIN_RIDGE_IN_BAND}; orientation coherence {coherence:.2f}, minimum "
             f"{MIN_RIDGE_COHERENCE})", name)
 
 
