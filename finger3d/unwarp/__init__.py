@@ -1,0 +1,103 @@
+"""Unwarping of a contactless print into a 500 ppi rolled-equivalent print (paper 3.4, 4.3.2).
+
+One entry point, :func:`unwarp`, for every method:
+
+* ``"raw"`` — no unwarping, the preprocessed image resampled to 500 ppi (0.05 -> 0.0508 mm/px).
+* ``"ellipsoidal"`` — paper Algorithm 3, arc length along rows and columns from the gradient.
+* ``"cylindrical"`` — horizontal arc length only.
+* ``"nonparametric"`` — distance-change energy minimisation, started from the ellipsoidal map.
+* ``"rotate"`` — roll the 3D surface so the pad faces the camera, re-project orthographically.
+* ``"rotate+unwarp"`` — rotate, then Algorithm 3 on the rotated surface.
+
+Inputs are in the preprocessed frame (see :mod:`finger3d.unwarp.maps` for the frames).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..config import UnwarpConfig
+from .arclength import forward_cylindrical, forward_ellipsoidal, forward_raw
+from .maps import invert_separable, place_in_print, render
+from .result import UnwarpResult
+
+METHODS = ("raw", "ellipsoidal", "cylindrical", "nonparametric", "rotate", "rotate+unwarp")
+
+__all__ = ["METHODS", "UnwarpResult", "unwarp"]
+
+
+def _depth_from_gradient(gradient: np.ndarray, mask: np.ndarray, start) -> np.ndarray:
+    from ..surface.integrate import integrate
+
+    return integrate(gradient[0], gradient[1], mask, "least_squares", start=start).depth
+
+
+def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: str = "ellipsoidal",
+           config: UnwarpConfig | None = None, depth: np.ndarray | None = None,
+           start: tuple[int, int] | None = None) -> UnwarpResult:
+    """Unwarp ``image`` with ``method``.
+
+    Parameters
+    ----------
+    image : (H, W) float32 [0, 1], preprocessed frame.
+    gradient : (2, H, W) (gx, gy) mm per preprocessed px (NaN or anything outside ``mask``).
+    mask : (H, W) bool finger region.
+    method : one of :data:`METHODS`.
+    config : :class:`~finger3d.config.UnwarpConfig` (defaults when None).
+    depth : (H, W) mm, needed by nonparametric and the rotate methods; integrated from the
+        gradient (least squares) when None.
+    start : (x, y) start point; default the minimum-|g| point (paper).
+
+    Returns
+    -------
+    :class:`UnwarpResult` (print image at 500 ppi, its mask, forward u/v in print px, backward
+    map_x/map_y for cv2.remap, timing, energy for nonparametric).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown unwarp method {method!r}; expected one of {', '.join(METHODS)}")
+    cfg = config or UnwarpConfig()
+    t0 = time.perf_counter()
+    gradient = np.asarray(gradient)
+    mask = np.asarray(mask, bool) & np.isfinite(gradient).all(0)
+    if not mask.any():
+        raise ValueError("empty mask: nothing to unwarp")
+    if start is None and method != "raw":
+        from ..surface.integrate import find_start_point
+
+        start = find_start_point(gradient[0], gradient[1], mask)
+    energy = energy0 = roll = None
+    if method == "raw":
+        u_mm, v_mm = forward_raw(mask)
+    elif method == "ellipsoidal":
+        u_mm, v_mm = forward_ellipsoidal(gradient, mask, start)
+    elif method == "cylindrical":
+        u_mm, v_mm = forward_cylindrical(gradient, mask, start)
+    else:
+        if depth is None:
+            depth = _depth_from_gradient(gradient, mask, start)
+        if method == "nonparametric":
+            from .nonparametric import relax
+
+            u0, v0 = forward_ellipsoidal(gradient, mask, start)
+            u_mm, v_mm, energy, energy0 = relax(
+                u0, v0, depth, mask, radius=cfg.nonparametric_neighbourhood,
+                coarse=cfg.nonparametric_coarse, iterations=cfg.nonparametric_iterations,
+                fine_iterations=cfg.nonparametric_fine_iterations)
+        else:
+            from .rotate import estimate_roll, forward_rotate, forward_rotate_unwarp
+
+            roll = cfg.roll_deg if cfg.roll_deg is not None else estimate_roll(depth, mask)
+            if method == "rotate":
+                u_mm, v_mm = forward_rotate(depth, mask, roll)
+            else:
+                u_mm, v_mm = forward_rotate_unwarp(depth, gradient, mask, roll, start)
+    u_px, v_px, shape = place_in_print(u_mm, v_mm, mask, cfg.output_margin_px)
+    map_x, map_y = invert_separable(u_px, v_px, shape,
+                                    monotone=method in ("raw", "ellipsoidal", "cylindrical"))
+    img, pmask = render(np.nan_to_num(np.asarray(image, np.float32), nan=1.0), mask, map_x, map_y,
+                        cfg.background)
+    u = np.where(mask, u_px, np.nan).astype(np.float32)
+    v = np.where(mask, v_px, np.nan).astype(np.float32)
+    return UnwarpResult(img, pmask, u, v, map_x, map_y, method, time.perf_counter() - t0,
+                        energy, energy0, roll)

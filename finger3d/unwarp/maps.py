@@ -1,0 +1,154 @@
+"""Shared geometry of every unwarping: forward maps, their inversion, and rendering.
+
+Frames and units:
+
+* Source frame: the preprocessed frame, (row, col), x = col, y = row, 1 px = ``PIXEL_MM`` mm.
+* Print frame: the unwarped 500 ppi print, (row, col), 1 px = ``PRINT_PIXEL_MM`` mm.
+
+Each method produces a *dense* forward map (U, V) in mm on the whole source grid: U is strictly
+increasing along every row and V along every column (methods extend their maps outside the mask
+with flat geometry, which keeps that property). :func:`place_in_print` turns it into print pixels
+with a margin, :func:`invert_separable` builds the backward maps for ``cv2.remap`` by two passes of
+vectorised 1D interpolation (rows, then print columns), and :func:`render` remaps the image and the
+mask.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..units import PIXEL_MM, PRINT_PIXEL_MM
+
+_EPS = 1e-6  # strictness added to monotone maps (mm per px)
+
+
+def cumulative_arc(step_mm: np.ndarray, ref: np.ndarray | int, axis: int) -> np.ndarray:
+    """Trapezoid cumulative sum of per-pixel arc-length densities along ``axis``, 0 at ``ref``.
+
+    step_mm: (H, W) arc length per unit pixel step (mm per px), e.g. sqrt(PIXEL_MM^2 + g^2).
+    ref: reference index along ``axis`` (scalar, or one per line of the other axis).
+    Returns the signed arc length in mm from the reference pixel (negative before it).
+    """
+    s = np.moveaxis(step_mm, axis, -1)
+    cum = np.zeros_like(s)
+    np.cumsum(0.5 * (s[..., 1:] + s[..., :-1]), axis=-1, out=cum[..., 1:])
+    ref = np.asarray(ref)
+    if ref.ndim:
+        base = np.take_along_axis(cum, ref.reshape(-1, 1), axis=-1)
+    else:
+        base = cum[..., int(ref)][..., None]
+    return np.moveaxis(cum - base, -1, axis)
+
+
+def make_monotone(a: np.ndarray, axis: int) -> np.ndarray:
+    """Smallest strictly increasing (by ``_EPS`` per px) upper envelope of ``a`` along ``axis``."""
+    n = a.shape[axis]
+    ramp = (np.arange(n) * _EPS).reshape((-1, 1) if axis == 0 else (1, -1))
+    return np.maximum.accumulate(a - ramp, axis=axis) + ramp
+
+
+def place_in_print(u_mm: np.ndarray, v_mm: np.ndarray, mask: np.ndarray, margin_px: int
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Convert dense forward maps in mm to print px, shifted so the mask starts at ``margin_px``.
+
+    Returns (u_px, v_px, (print_height, print_width)).
+    """
+    um = u_mm[mask]
+    vm = v_mm[mask]
+    u0, u1 = float(um.min()) / PRINT_PIXEL_MM, float(um.max()) / PRINT_PIXEL_MM
+    v0, v1 = float(vm.min()) / PRINT_PIXEL_MM, float(vm.max()) / PRINT_PIXEL_MM
+    u = u_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - u0)
+    v = v_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - v0)
+    shape = (int(np.ceil(v1 - v0)) + 2 * margin_px + 1, int(np.ceil(u1 - u0)) + 2 * margin_px + 1)
+    return u, v, shape
+
+
+def _interp_lines(xp: np.ndarray, fp: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Row-wise ``np.interp``: for each row r, interpolate fp[r] at q[r] given increasing xp[r].
+
+    Vectorised by offsetting each row so the concatenation is increasing. Queries outside a
+    row's range are clamped to its end values.
+    """
+    n_rows = xp.shape[0]
+    lo = xp[:, :1]
+    hi = xp[:, -1:]
+    span = float(np.max(hi - lo)) + 1.0
+    off = np.arange(n_rows, dtype=np.float64)[:, None] * (2.0 * span) - lo
+    qc = np.clip(q, lo, hi) + off
+    return np.interp(qc.ravel(), (xp + off).ravel(), fp.ravel()).reshape(q.shape)
+
+
+def _lerp_rows(values: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """values[r] sampled linearly at fractional column ``pos[r]`` (clamped), row by row."""
+    w = values.shape[1]
+    pos = np.clip(pos, 0.0, w - 1.0)
+    i0 = np.minimum(pos.astype(np.int64), w - 2)
+    t = pos - i0
+    rows = np.arange(values.shape[0])[:, None]
+    return (1.0 - t) * values[rows, i0] + t * values[rows, i0 + 1]
+
+
+def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear sample of a float image at (x, y) pixel coordinates (clamped at the border)."""
+    return cv2.remap(np.ascontiguousarray(img, np.float32), np.ascontiguousarray(x, np.float32),
+                     np.ascontiguousarray(y, np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+
+
+def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int, int],
+                     step: int = 2, monotone: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Backward maps (map_x, map_y), float32 print-sized, for dense forward maps in print px.
+
+    Requires u increasing along rows and v increasing along columns (forced with
+    :func:`make_monotone` unless ``monotone`` says u already is; folds, i.e. occluded parts,
+    collapse). Pass 1 inverts u along each source row at the print columns U, giving
+    x = X1(y, U) and the v there, V1(y, U); pass 2 inverts V1 along y for each print column U
+    at the print rows V, giving y, then x = X1(y, U).
+    The inversion runs on every ``step``-th print pixel (centred samples) and the maps are then
+    upsampled bilinearly: the backward map is smooth even where the forward map is steep (at the
+    silhouette arc length grows like arcsin, its inverse like sin), so this costs ~no accuracy.
+    Print pixels beyond the source grid are clamped to its border (the remapped mask, not the
+    maps, says what the print sees).
+    """
+    h, w = u_px.shape
+    hp, wp = print_shape
+    hc, wc = -(-hp // step), -(-wp // step)
+    centre = 0.5 * (step - 1)
+    u = np.asarray(u_px, np.float64)
+    if not monotone:
+        u = make_monotone(u, axis=1)
+    q = np.broadcast_to(np.arange(wc, dtype=np.float64) * step + centre, (h, wc))
+    x_src = np.broadcast_to(np.arange(w, dtype=np.float64), (h, w))
+    x1 = _interp_lines(u, x_src, q).astype(np.float32)     # (h, wc) source x of print column U
+    rows = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, wc))
+    v1 = _sample(v_px, x1, rows).astype(np.float64)         # (h, wc) print v there
+    v1 = make_monotone(v1, axis=0).T                        # (wc, h), increasing along axis 1
+    qv = np.broadcast_to(np.arange(hc, dtype=np.float64) * step + centre, (wc, hc))
+    y_src = np.broadcast_to(np.arange(h, dtype=np.float64), (wc, h))
+    map_y = np.ascontiguousarray(_interp_lines(v1, y_src, qv).T, np.float32)   # (hc, wc)
+    cols = np.broadcast_to(np.arange(wc, dtype=np.float32), (hc, wc))
+    map_x = _sample(x1, cols, map_y)                         # X1 at (row y, column U)
+    if step > 1:
+        size = (wc * step, hc * step)
+        map_x = cv2.resize(map_x, size, interpolation=cv2.INTER_LINEAR)[:hp, :wp]
+        map_y = cv2.resize(map_y, size, interpolation=cv2.INTER_LINEAR)[:hp, :wp]
+    return np.ascontiguousarray(map_x), np.ascontiguousarray(map_y)
+
+
+def render(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
+           background: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Remap the source image and mask into the print (bilinear). Background outside: ``background``."""
+    img = cv2.remap(np.ascontiguousarray(image, np.float32), map_x, map_y, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
+    m = cv2.remap(mask.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_CONSTANT, borderValue=0.0) > 0.5
+    img = np.where(m, img, np.float32(background)).astype(np.float32)
+    return img, m
+
+
+def flat_grid_mm(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of every source pixel in mm (no unwarping): the 'raw' forward map."""
+    h, w = shape
+    x = np.broadcast_to(np.arange(w, dtype=np.float64) * PIXEL_MM, (h, w))
+    y = np.broadcast_to(np.arange(h, dtype=np.float64)[:, None] * PIXEL_MM, (h, w))
+    return x.copy(), y.copy()

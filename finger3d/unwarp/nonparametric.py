@@ -1,0 +1,127 @@
+"""Non-parametric unwarping (paper section 4.3.2): minimise the distance-change energy
+
+    E = sum_{i} sum_{j in N(i)} (d_ij - r_ij)^2
+
+where r_ij is the 3D distance between surface points i and j (mm) and d_ij their 2D distance in
+the print (mm), over neighbourhoods N(i) of offsets up to ``radius`` px (Chebyshev). Each
+unordered pair counts once.
+
+Solver: the map starts from the ellipsoidal (Algorithm 3) map; it is relaxed first on a grid
+``coarse`` times coarser (so that one iteration moves information ``coarse`` px), then the
+displacement is upsampled bilinearly and relaxed on the full grid. Each iteration is a Jacobi
+stress-majorisation (Guttman / SMACOF) update, p_i <- mean_j [p_j + r_ij (p_i - p_j) / d_ij],
+vectorised with array shifts: it never increases E for a Gauss-Seidel order and in practice
+decreases it monotonically here; damping 0.5 keeps the Jacobi version stable.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import scipy.ndimage as ndi
+
+from ..units import PIXEL_MM
+
+
+def _offsets(radius: int) -> list[tuple[int, int]]:
+    """Half of the (2r+1)^2 - 1 neighbour offsets (dy, dx): each unordered pair once."""
+    return [(dy, dx) for dy in range(0, radius + 1) for dx in range(-radius, radius + 1)
+            if (dy > 0 or dx > 0)]
+
+
+def _pair_views(a: np.ndarray, dy: int, dx: int):
+    """Views (a_i, a_j) with j = i + (dy, dx), over the overlap."""
+    h, w = a.shape[-2:]
+    y0, y1 = 0, h - dy
+    x0, x1 = max(0, -dx), min(w, w - dx)
+    ai = a[..., y0:y1, x0:x1]
+    aj = a[..., y0 + dy:y1 + dy, x0 + dx:x1 + dx]
+    return ai, aj, (slice(y0, y1), slice(x0, x1)), (slice(y0 + dy, y1 + dy), slice(x0 + dx, x1 + dx))
+
+
+class _Stress:
+    """Pairs of a masked grid with rest lengths r_ij (mm) from 3D points P (3, h, w)."""
+
+    def __init__(self, points: np.ndarray, mask: np.ndarray, radius: int):
+        self.mask = mask
+        self.pairs = []
+        count = np.zeros(mask.shape)
+        for dy, dx in _offsets(radius):
+            mi, mj, si, sj = _pair_views(mask, dy, dx)
+            valid = mi & mj
+            pi, pj, _, _ = _pair_views(points, dy, dx)
+            r = np.sqrt(((pi - pj) ** 2).sum(0))
+            self.pairs.append((si, sj, valid, r))
+            count[si] += valid
+            count[sj] += valid
+        self.count = np.maximum(count, 1.0)
+
+    def energy(self, p: np.ndarray) -> float:
+        e = 0.0
+        for si, sj, valid, r in self.pairs:
+            d = np.sqrt(((p[(slice(None),) + si] - p[(slice(None),) + sj]) ** 2).sum(0))
+            e += float((((d - r) ** 2)[valid]).sum())
+        return e
+
+    def step(self, p: np.ndarray, damping: float = 0.5) -> np.ndarray:
+        acc = np.zeros_like(p)
+        for si, sj, valid, r in self.pairs:
+            pi = p[(slice(None),) + si]
+            pj = p[(slice(None),) + sj]
+            diff = pi - pj
+            d = np.sqrt((diff ** 2).sum(0))
+            scale = np.where(valid, r / np.maximum(d, 1e-12), 0.0)
+            vf = valid.astype(p.dtype)
+            # contribution to i: p_j + s (p_i - p_j); to j: p_i - s (p_i - p_j)
+            acc[(slice(None),) + si] += vf * pj + scale * diff
+            acc[(slice(None),) + sj] += vf * pi - scale * diff
+        target = acc / self.count
+        new = np.where(self.mask, (1.0 - damping) * p + damping * target, p)
+        return new
+
+
+def _extend(d: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Fill (2, h, w) values outside ``mask`` with the nearest inside value."""
+    if mask.all():
+        return d
+    idx = ndi.distance_transform_edt(~mask, return_distances=False, return_indices=True)
+    return d[:, idx[0], idx[1]]
+
+
+def surface_points(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(3, H, W) 3D points (X, Y, Z) in mm of the source pixels (orthographic, PIXEL_MM)."""
+    h, w = mask.shape
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    z = np.where(mask, np.nan_to_num(depth), 0.0)
+    return np.stack([xx * PIXEL_MM, yy * PIXEL_MM, z])
+
+
+def relax(u_mm: np.ndarray, v_mm: np.ndarray, depth: np.ndarray, mask: np.ndarray, radius: int = 2,
+          coarse: int = 4, iterations: int = 200, fine_iterations: int = 10
+          ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Minimise E from the initial dense map (u_mm, v_mm); returns (u, v, E_final, E_initial).
+
+    depth: (H, W) mm. E in mm^2 on the full grid with neighbourhood ``radius``.
+    """
+    pts = surface_points(depth, mask)
+    p0 = np.stack([u_mm, v_mm]).astype(np.float64)
+    fine = _Stress(pts, mask, radius)
+    e0 = fine.energy(p0)
+    disp = np.zeros_like(p0)
+    if coarse > 1 and iterations > 0:
+        mc = mask[::coarse, ::coarse]
+        coarse_model = _Stress(pts[:, ::coarse, ::coarse], mc, radius)
+        pc0 = p0[:, ::coarse, ::coarse].copy()
+        pc = pc0.copy()
+        for _ in range(iterations):
+            pc = coarse_model.step(pc)
+        dc = _extend(pc - pc0, mc).astype(np.float32)
+        h, w = mask.shape
+        gx = (np.arange(w, dtype=np.float32) / coarse)[None, :].repeat(h, 0)
+        gy = (np.arange(h, dtype=np.float32) / coarse)[:, None].repeat(w, 1)
+        disp = np.stack([cv2.remap(dc[k], gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                         for k in range(2)]).astype(np.float64)
+    p = p0 + disp
+    for _ in range(fine_iterations):
+        p = fine.step(p)
+    p = p0 + _extend(p - p0, mask)
+    return p[0], p[1], fine.energy(p), e0

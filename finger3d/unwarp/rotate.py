@@ -1,0 +1,163 @@
+"""Pose compensation (paper section 4.3.2, "rotate" and "rotate+unwarp").
+
+The finger axis is vertical in the preprocessed frame, so a side pose is a *roll* about the
+vertical (y) axis. The roll is estimated from the 3D shape: every row's visible cross-section
+(X = x * PIXEL_MM, Z = depth, mm) is fitted with a conic; the direction of its minor (depth)
+axis is the direction the finger pad faces. The roll is the weighted median of that direction's
+angle from the optical axis over the central rows (weights: pixel count times how elongated the
+fitted ellipse is, so near-circular rows, whose axes are undefined, count little).
+
+Rotation by ``phi`` (deg) about the y axis, camera frame (X right, Z away from the camera):
+    X' = X cos(phi) + Z sin(phi),   Z' = -X sin(phi) + Z cos(phi),   Y' = Y.
+"rotate" re-projects orthographically: forward map (X', Y) in mm. "rotate+unwarp" resamples the
+rotated surface's gradient onto the rotated image grid and applies Algorithm 3 there, then
+composes the maps.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.ndimage as ndi
+
+from ..units import PIXEL_MM
+from .arclength import forward_ellipsoidal
+from .maps import make_monotone
+
+
+def estimate_roll(depth: np.ndarray, mask: np.ndarray, central_fraction: float = 0.6,
+                  min_pixels: int = 20, min_elongation: float = 0.05) -> float:
+    """Roll of the finger (deg) from per-row conic fits of the visible cross-section.
+
+    Positive roll: the pad faces towards -X (the camera sees more of the finger's +X side);
+    rotating the surface by ``-roll`` with :func:`rotate_points` brings the pad to face the camera.
+    Returns 0.0 when no row allows a fit or the sections are near-circular (mean
+    1 - lambda_min / lambda_max below ``min_elongation``).
+    """
+    h, w = mask.shape
+    m = mask & np.isfinite(depth)
+    rows_any = np.flatnonzero(m.any(1))
+    if rows_any.size == 0:
+        return 0.0
+    top, bottom = rows_any[0], rows_any[-1]
+    keep = np.zeros(h, bool)
+    margin = int(round((1.0 - central_fraction) / 2 * (bottom - top)))
+    keep[top + margin:bottom - margin + 1] = True
+    m &= keep[:, None]
+    ry, rx = np.nonzero(m)
+    if ry.size == 0:
+        return 0.0
+    x = rx * PIXEL_MM
+    z = depth[ry, rx].astype(np.float64)
+    n = np.bincount(ry, minlength=h).astype(np.float64)
+    ok = n >= min_pixels
+    nn = np.maximum(n, 1)
+    mx = np.bincount(ry, x, h) / nn
+    mz = np.bincount(ry, z, h) / nn
+    xc = x - mx[ry]
+    zc = z - mz[ry]
+    s = np.sqrt((np.bincount(ry, xc ** 2 + zc ** 2, h) / nn))
+    s = np.where(s > 0, s, 1.0)
+    xc /= s[ry]
+    zc /= s[ry]
+    phi = np.stack([xc * xc, xc * zc, zc * zc, xc, zc, np.ones_like(xc)], 1)  # (N, 6)
+    scatter = np.zeros((h, 6, 6))
+    for i in range(6):
+        for j in range(i, 6):
+            sij = np.bincount(ry, phi[:, i] * phi[:, j], h)
+            scatter[:, i, j] = sij
+            scatter[:, j, i] = sij
+    scatter = scatter[ok]
+    rows_n = n[ok]
+    if scatter.shape[0] == 0:
+        return 0.0
+    _, vecs = np.linalg.eigh(scatter)
+    a, b, c = vecs[:, 0, 0], vecs[:, 1, 0], vecs[:, 2, 0]
+    quad = np.stack([np.stack([a, b / 2], -1), np.stack([b / 2, c], -1)], -2)  # (R, 2, 2)
+    lam, ev = np.linalg.eigh(quad)
+    # make the quadratic form positive definite (conic sign is arbitrary)
+    flip = lam.sum(-1) < 0
+    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
+    ev = np.where(flip[:, None, None], ev[:, :, ::-1], ev)
+    is_ellipse = (lam[:, 0] > 0) & (lam[:, 1] > 0)
+    minor = ev[:, :, 1]  # eigenvector of the larger eigenvalue: the shorter (depth) axis
+    minor = np.where((minor[:, 1] < 0)[:, None], -minor, minor)
+    angle = np.degrees(np.arctan2(minor[:, 0], minor[:, 1]))  # from +Z towards +X
+    elong = np.where(is_ellipse, 1.0 - lam[:, 0] / np.maximum(lam[:, 1], 1e-300), 0.0)
+    wts = rows_n * np.clip(elong, 0.0, 1.0)
+    if wts.sum() <= 0 or (wts.sum() / rows_n.sum()) < min_elongation:
+        return 0.0  # near-circular sections: the pad direction is not defined by the shape
+    order = np.argsort(angle)
+    cw = np.cumsum(wts[order])
+    return float(angle[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def rotate_points(x_mm: np.ndarray, z_mm: np.ndarray, phi_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate (X, Z) by ``phi_deg`` about the y axis: returns (X', Z') in mm."""
+    c, s = np.cos(np.radians(phi_deg)), np.sin(np.radians(phi_deg))
+    return x_mm * c + z_mm * s, -x_mm * s + z_mm * c
+
+
+def _extended_depth(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    m = mask & np.isfinite(depth)
+    idx = ndi.distance_transform_edt(~m, return_distances=False, return_indices=True)
+    return depth[idx[0], idx[1]].astype(np.float64)
+
+
+def forward_rotate(depth: np.ndarray, mask: np.ndarray, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dense forward map (X', Y) mm of the surface rotated by ``-roll_deg`` (pad to the camera)."""
+    h, w = mask.shape
+    z = _extended_depth(depth, mask)
+    x = np.broadcast_to(np.arange(w) * PIXEL_MM, (h, w))
+    xr, _ = rotate_points(x, z, -roll_deg)
+    y = np.broadcast_to(np.arange(h)[:, None] * PIXEL_MM, (h, w)).astype(np.float64)
+    return make_monotone(xr, axis=1), y.copy()
+
+
+def _resample_rows(xp: np.ndarray, fp: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per-row linear interpolation of fp (h, w) given increasing xp (h, w) at q (h, wq)."""
+    from .maps import _interp_lines
+
+    return _interp_lines(xp, fp, q)
+
+
+def forward_rotate_unwarp(depth: np.ndarray, gradient: np.ndarray, mask: np.ndarray, roll_deg: float,
+                          start: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate by ``-roll_deg``, then Algorithm 3 on the rotated surface; dense (u, v) in mm.
+
+    The rotated gradient follows from the chain rule with p = gx / PIXEL_MM, q = gy / PIXEL_MM:
+    p' = (-sin + cos p) / (cos + sin p), q' = q / (cos + sin p) (phi = -roll).
+    """
+    h, w = mask.shape
+    phi = np.radians(-roll_deg)
+    c, s = np.cos(phi), np.sin(phi)
+    xr, _ = forward_rotate(depth, mask, roll_deg)       # (h, w) X' mm, monotone per row
+    xr_px = xr / PIXEL_MM
+    p = np.where(mask, np.nan_to_num(gradient[0]), 0.0) / PIXEL_MM
+    q = np.where(mask, np.nan_to_num(gradient[1]), 0.0) / PIXEL_MM
+    den = c + s * p
+    visible = mask & (den > 1e-3)
+    pr = np.where(visible, (-s + c * p) / np.where(visible, den, 1.0), 0.0)
+    qr = np.where(visible, q / np.where(visible, den, 1.0), 0.0)
+    # rotated image grid: columns x' = x0 .. x0 + wr - 1 (px)
+    x0 = float(np.floor(xr_px[mask].min())) - 2
+    wr = int(np.ceil(xr_px[mask].max() - x0)) + 3
+    grid = x0 + np.arange(wr, dtype=np.float64)
+    q_grid = np.broadcast_to(grid, (h, wr))
+    m_r = _resample_rows(xr_px, visible.astype(np.float64), q_grid) > 0.999
+    g_r = np.stack([_resample_rows(xr_px, pr, q_grid), _resample_rows(xr_px, qr, q_grid)]) * PIXEL_MM
+    if start is None:
+        from ..surface.integrate import find_start_point
+
+        start_r = find_start_point(g_r[0], g_r[1], m_r)
+    else:  # follow the given start point into the rotated grid
+        sx = int(np.clip(round(xr_px[start[1], start[0]] - x0), 0, wr - 1))
+        start_r = (sx, int(start[1]))
+        if not m_r[start_r[1], start_r[0]]:
+            from ..surface.integrate import find_start_point
+
+            start_r = find_start_point(g_r[0], g_r[1], m_r)
+    ur, vr = forward_ellipsoidal(g_r, m_r, start_r)      # dense on the rotated grid, mm
+    # compose: source pixel -> x' -> (u', v') along its row
+    pos = xr_px - x0
+    u = _resample_rows(np.broadcast_to(np.arange(wr, dtype=np.float64), (h, wr)), ur, pos)
+    v = _resample_rows(np.broadcast_to(np.arange(wr, dtype=np.float64), (h, wr)), vr, pos)
+    return u, v

@@ -1,0 +1,101 @@
+"""Unwarping (paper Algorithm 3 and the comparison methods of section 4.3.2)."""
+import cv2
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+
+from finger3d.config import UnwarpConfig
+from finger3d.surface.silhouette import ellipse_view_depth
+from finger3d.units import PIXEL_MM, PRINT_PIXEL_MM
+from finger3d.unwarp import METHODS, unwarp
+from finger3d.unwarp.maps import _sample
+from finger3d.unwarp.rotate import estimate_roll
+from surface_helpers import cylinder, similarity_rms_mm
+
+FAST = UnwarpConfig(nonparametric_iterations=60, nonparametric_fine_iterations=3)
+
+
+@pytest.fixture(scope="module")
+def cyl():
+    s = cylinder()
+    yy, xx = np.mgrid[:s.mask.shape[0], :s.mask.shape[1]]
+    img = (0.5 + 0.5 * np.sin(2 * np.pi * xx / 10.0)).astype(np.float32)
+    return s, img
+
+
+def _elliptic_section(alpha_deg, h=300, w=480, a=8.0, b=6.0):
+    """Elliptic cylinder (axis vertical) seen at roll ``alpha_deg``: depth, gradient, mask."""
+    x = np.arange(w) * PIXEL_MM
+    ones = np.ones(h)
+    z = ellipse_view_depth(x, 8.0 * ones, 6.0 * ones, 12.0 * ones, 0.0 * ones, alpha_deg, 12.0)
+    mask = ndi.binary_erosion(np.isfinite(z), iterations=3)
+    zz = np.where(np.isfinite(z), z, 0.0)
+    gx = np.gradient(zz, axis=1)
+    g = np.stack([np.where(mask, gx, np.nan), np.where(mask, 0.0, np.nan)])
+    return np.where(mask, z, np.nan), g, mask
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_result_contract(cyl, method):
+    s, img = cyl
+    r = unwarp(img, s.gradient, s.mask, method, FAST, depth=s.depth)
+    assert r.method == method
+    assert r.image.dtype == np.float32 and r.map_x.dtype == np.float32 and r.map_y.dtype == np.float32
+    assert r.image.shape == r.mask.shape == r.map_x.shape == r.map_y.shape
+    assert r.u.shape == s.mask.shape
+    assert np.isnan(r.u[~s.mask]).all() and np.isfinite(r.u[s.mask]).all()
+    assert np.all(r.image[~r.mask] == 1.0)
+    # forward then backward is the identity inside the mask (away from the silhouette)
+    inner = ndi.binary_erosion(s.mask, iterations=3)
+    uu = np.where(inner, r.u, 0)
+    vv = np.where(inner, r.v, 0)
+    yy, xx = np.mgrid[:s.mask.shape[0], :s.mask.shape[1]]
+    ex = _sample(r.map_x, uu, vv)[inner] - xx[inner]
+    ey = _sample(r.map_y, uu, vv)[inner] - yy[inner]
+    assert np.percentile(np.abs(ex), 99) < 0.1 and np.percentile(np.abs(ey), 99) < 0.1
+    # the print is ~500 ppi: flat raw print scales by PIXEL_MM / PRINT_PIXEL_MM
+    if method == "raw":
+        assert abs(np.nanmax(r.u) - np.nanmin(r.u) - 0.98 * 2 * 8.0 / PRINT_PIXEL_MM) < 2.0
+
+
+def test_cylinder_arc_length_exact(cyl):
+    """On a cylinder the horizontal arc length is known: u = R asin(X / R)."""
+    s, img = cyl
+    errs = {}
+    for method in ("raw", "cylindrical", "ellipsoidal"):
+        r = unwarp(img, s.gradient, s.mask, method, depth=s.depth)
+        errs[method] = similarity_rms_mm(r.u, r.v, s.u_mm / PRINT_PIXEL_MM, s.v_mm / PRINT_PIXEL_MM, s.mask)
+    assert errs["ellipsoidal"] < 0.002 and errs["cylindrical"] < 0.002
+    assert errs["raw"] > 0.5
+    # rendered stripes of period 10 px keep a 0.5 mm period on the surface: the print period
+    # across the row centre region stays ~0.5 / 0.0508 px
+    r = unwarp(img, s.gradient, s.mask, "ellipsoidal")
+    width = np.nanmax(r.u) - np.nanmin(r.u)
+    assert abs(width - (np.nanmax(s.u_mm) - np.nanmin(s.u_mm)) / PRINT_PIXEL_MM) < 0.5
+
+
+def test_nonparametric_lowers_energy(cyl):
+    s, img = cyl
+    r = unwarp(img, s.gradient, s.mask, "nonparametric", FAST, depth=s.depth)
+    assert r.energy is not None and r.energy_initial is not None
+    assert r.energy < r.energy_initial
+
+
+@pytest.mark.parametrize("alpha", [0.0, 25.0, -40.0])
+def test_roll_estimate_and_rotate(alpha):
+    depth, g, mask = _elliptic_section(alpha)
+    assert abs(estimate_roll(depth, mask) - alpha) < 0.5
+    img = np.full(mask.shape, 0.5, np.float32)
+    r = unwarp(img, g, mask, "rotate", depth=depth)
+    # after rotation the visible width is the projection of the rotated section: at most 2a
+    assert abs(r.roll_deg - alpha) < 0.5
+    r2 = unwarp(img, g, mask, "rotate+unwarp", depth=depth)
+    assert np.isfinite(r2.u[mask]).all()
+
+
+def test_unknown_method_and_empty_mask(cyl):
+    s, img = cyl
+    with pytest.raises(ValueError):
+        unwarp(img, s.gradient, s.mask, "bogus")
+    with pytest.raises(ValueError):
+        unwarp(img, s.gradient, np.zeros_like(s.mask), "ellipsoidal")
