@@ -1,0 +1,201 @@
+"""Network: shapes, variants, eq. 1, determinism, lazy torch, weights errors, a few training steps."""
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from finger3d.errors import WeightsError
+from finger3d.network.data import AugmentConfig, Sample, cell_labels, random_patch
+from finger3d.network.infer import GradientEstimator, network_input, upsample
+from finger3d.network.model import (GradNet, ModelSpec, count_flops, count_parameters,
+                                    orientation_from_vector, orientation_vector)
+from finger3d.network.train import TrainConfig, train
+from finger3d.network.weights import load_weights, save_weights
+
+SMALL = ModelSpec(widths=(4, 8, 8), head=8)
+
+
+def _finger(h=96, w=64):
+    yy, xx = np.mgrid[:h, :w]
+    return ((xx - w / 2 + 0.5) / (w * 0.4)) ** 2 + ((yy - h * 0.55) / (h * 0.42)) ** 2 < 1
+
+
+def _sample(seed=0, h=96, w=64, finger="f0", view="front"):
+    rng = np.random.default_rng(seed)
+    mask = _finger(h, w)
+    yy, xx = np.mgrid[:h, :w]
+    img = (0.5 + 0.5 * np.cos(2 * np.pi * xx / 10.0)) * mask
+    slope = np.stack([(xx - w / 2) / (w * 0.4), np.zeros((h, w))]).astype(np.float32)
+    cells = cell_labels(mask, np.full((h, w), 90.0), np.full((h, w), 10.0), slope)
+    img = np.clip(img + rng.normal(0, 0.05, img.shape), 0, 1)
+    return Sample((img * 255).astype(np.uint8), mask, cells["mask8"], cells["ori8"], cells["per8"],
+                  cells["slope8"], {"finger": finger, "view": view})
+
+
+@pytest.mark.parametrize("variant", ["ours", "plain", "parallel"])
+def test_forward_shapes_and_gating(variant):
+    model = GradNet(ModelSpec(variant=variant, widths=(4, 8, 8), head=8)).eval()
+    x = torch.from_numpy(network_input(np.random.rand(64, 48).astype(np.float32), _finger(64, 48)))[None]
+    out = model(x)
+    assert out["slope"].shape == (1, 2, 8, 6)
+    outside = out["mask"][0, 0] == 0
+    assert outside.any() and float(out["slope"][0][:, outside].abs().max().detach()) == 0.0
+    if variant == "plain":
+        assert "orientation" not in out and "period" not in out
+    else:
+        assert out["orientation"].shape == (1, 180, 8, 6)
+        p = out["orientation"][0][:, ~outside].sum(0)
+        assert torch.allclose(p, torch.ones_like(p), atol=1e-5)  # softmax
+
+
+def test_connected_variant_feeds_gradient_from_both_blocks():
+    ours = GradNet(ModelSpec(variant="ours", widths=(4, 8, 8), head=8))
+    par = GradNet(ModelSpec(variant="parallel", widths=(4, 8, 8), head=8))
+    assert ours.grad_block[0][0].in_channels == 16 and par.grad_block[0][0].in_channels == 8
+    convs = [m for m in GradNet(SMALL).features if isinstance(m, torch.nn.Sequential)]
+    assert len(convs) == 6  # six convolutions, three pools
+    assert sum(isinstance(m, torch.nn.MaxPool2d) for m in GradNet(SMALL).features) == 3
+
+
+def test_eq1_probability_weighted_orientation():
+    p = torch.zeros(1, 180, 1, 3)
+    p[0, 30, 0, 0] = 1.0
+    p[0, 178, 0, 1] = 0.5
+    p[0, 2, 0, 1] = 0.5            # 178 and 2 average to 0, not 90
+    p[0, 40, 0, 2] = 0.5
+    p[0, 50, 0, 2] = 0.5
+    ang = orientation_from_vector(orientation_vector(p))[0, 0]
+    d = torch.remainder(ang - torch.tensor([30.0, 0.0, 45.0]) + 90, 180) - 90
+    assert float(d.abs().max()) < 1e-3
+
+
+def test_flops_and_params_are_counted():
+    spec = ModelSpec()
+    assert count_parameters(GradNet(spec)) > 10_000
+    f = count_flops(spec, 480, 640)
+    assert 1e9 < f < 2e10
+
+
+def test_upsampling_is_centre_aligned_and_extrapolates_at_the_border():
+    vals = np.arange(12, dtype=np.float32).reshape(1, 3, 4)
+    m8 = np.ones((3, 4), bool)
+    big = upsample(vals, m8, (24, 32))
+    assert big[0, 3:5, 3:5].mean() == pytest.approx(vals[0, 0, 0], abs=0.2)
+    assert big[0, 11, 19] == pytest.approx(vals[0, 1, 2] - 0.5 / 8 * 4 - 0.5 / 8, abs=1e-4)
+    m8[:, 3] = False                      # gated cells do not pull the border to zero
+    big2 = upsample(vals * m8, m8, (24, 32))
+    assert big2[0, 3, 27] == pytest.approx(vals[0, 0, 2], abs=1e-4)   # flat beyond the last centre
+    assert big2[0, 3, 31] == pytest.approx(vals[0, 0, 2], abs=1e-4)
+
+
+def test_estimator_outputs_units_nan_outside_and_determinism(tmp_path):
+    torch.manual_seed(0)
+    model = GradNet(SMALL)
+    path = save_weights(model, tmp_path / "w.pt", meta={"note": "test"})
+    est = GradientEstimator(path)
+    assert est.meta["note"] == "test"
+    mask = _finger(100, 70)            # not multiples of 8
+    img = np.random.default_rng(0).random((100, 70)).astype(np.float32)
+    a, b = est.predict(img, mask), est.predict(img, mask)
+    assert a.gradient.shape == (2, 100, 70) and a.orientation.shape == (100, 70)
+    assert np.isnan(a.gradient[:, ~mask]).all() and np.isfinite(a.gradient[:, mask]).all()
+    assert np.array_equal(a.gradient, b.gradient, equal_nan=True)
+    assert np.array_equal(a.orientation, b.orientation, equal_nan=True)
+    assert ((a.orientation[mask] >= 0) & (a.orientation[mask] < 180)).all()
+    assert a.seconds > 0
+
+
+def test_weights_errors_name_the_file(tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(WeightsError, match="nope.pt.*not found"):
+        load_weights(missing)
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(WeightsError, match="empty.pt.*empty"):
+        load_weights(empty)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"this is not a torch file" * 10)
+    with pytest.raises(WeightsError, match="corrupt.pt.*corrupt"):
+        GradientEstimator(corrupt)
+    good = save_weights(GradNet(SMALL), tmp_path / "good.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(WeightsError, match="truncated.pt"):
+        load_weights(truncated)
+    other = tmp_path / "other.pt"
+    torch.save({"hello": 1}, other)
+    with pytest.raises(WeightsError, match="other.pt.*not a finger3d"):
+        load_weights(other)
+    assert WeightsError.exit_code == 8
+
+
+def test_package_import_does_not_import_torch():
+    code = ("import sys, finger3d, finger3d.network, finger3d.network.infer, "
+            "finger3d.network.weights, finger3d.groundtruth, finger3d.evaluation.reconstruction; "
+            "assert 'torch' not in sys.modules, 'torch was imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_cell_labels_average_doubled_angles():
+    valid = np.ones((8, 16), bool)
+    ori = np.zeros((8, 16))
+    ori[:, :8] = np.where(np.arange(8) % 2, 178.0, 2.0)[None, :]
+    c = cell_labels(valid, ori, np.full((8, 16), 10.0), np.zeros((2, 8, 16)))
+    d = min(c["ori8"][0, 0], 180 - c["ori8"][0, 0])
+    assert d < 0.01 and c["mask8"].all()
+
+
+def test_patch_hflip_transforms_labels_consistently():
+    s = _sample()
+    aug = AugmentConfig(hflip_p=1.0, polarity_p=0.0, noise_sigma=(0, 0), blur_sigma=(0, 0),
+                        contrast=(1, 1), gamma=(1, 1), brightness=0.0)
+    x, lab = random_patch(s, 64, np.random.default_rng(0), aug)
+    assert x.shape == (2, 64, 64) and lab["slope"].shape == (2, 8, 8)
+    m = lab["mask"] > 0
+    # slope x = (x - c) / r before the flip: after mirroring it must still grow to the right
+    sx = np.where(m, lab["slope"][0], np.nan)
+    cols = m.any(0)
+    row = np.array([sx[m[:, j], j].mean() for j in np.nonzero(cols)[0]])
+    ok = np.ones(len(row), bool)
+    assert np.nanmean(np.diff(row[ok])) > 0
+    assert np.allclose(lab["orientation"][m], 90.0)
+
+
+def test_a_few_training_steps_reduce_the_loss_and_resume(tmp_path):
+    samples = [_sample(i, finger=f"f{i}") for i in range(6)]
+    cfg = TrainConfig(data="", out=str(tmp_path / "run"), widths=(4, 8, 8), head=8, patch=64,
+                      batch_size=4, steps_per_epoch=15, epochs_front=1, epochs_side=1,
+                      lr=3e-3, lr_side=3e-3, val_fraction=0.2, seed=3)
+    meta = train(cfg, samples=samples, progress=False, log=lambda s: None)
+    with open(tmp_path / "run" / "train_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["epoch"]) for r in rows] == [1, 2] and [r["stage"] for r in rows] == ["1", "2"]
+    assert {"ori_ce", "ori_coh", "ped_mse", "ped_smooth", "grad_mse", "grad_smooth",
+            "val_slope_rmse"} <= set(rows[0])
+    assert float(rows[1]["total"]) < float(rows[0]["total"])
+    assert (tmp_path / "run" / "train_log.png").stat().st_size > 1000
+    model, wmeta = load_weights(tmp_path / "run" / "gradnet.pt")
+    assert wmeta["epochs_done"] == 2 and meta["n_val"] >= 1
+    # resuming a finished run trains nothing more and gives the same weights
+    cfg2 = TrainConfig(**{**cfg.__dict__, "epochs_side": 1})
+    train(cfg2, samples=samples, progress=False, log=lambda s: None)
+    model2, _ = load_weights(tmp_path / "run" / "gradnet.pt")
+    for (k, a), (_, b) in zip(model.state_dict().items(), model2.state_dict().items()):
+        assert torch.equal(a, b), k
+
+
+def test_training_is_reproducible_with_a_seed(tmp_path):
+    samples = [_sample(i, finger=f"f{i}") for i in range(3)]
+    res = []
+    for run in ("a", "b"):
+        cfg = TrainConfig(data="", out=str(tmp_path / run), widths=(4, 8, 8), head=8, patch=64,
+                          batch_size=2, steps_per_epoch=3, epochs_front=1, epochs_side=0,
+                          val_fraction=0.0, seed=5, plot=False)
+        train(cfg, samples=samples, progress=False, log=lambda s: None)
+        res.append(load_weights(tmp_path / run / "gradnet.pt")[0].state_dict())
+    for k in res[0]:
+        assert torch.equal(res[0][k], res[1][k]), k
