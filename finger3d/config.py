@@ -16,20 +16,38 @@ ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 
 @dataclass(frozen=True)
 class PreprocessConfig:
-    """Paper section 3.1: segmentation, CLAHE, period-based scaling, yaw correction."""
+    """Paper section 3.1: segmentation, CLAHE, period-based scaling, yaw correction.
 
-    segmentation_threshold: float | None = None  # grey level in [0, 1]; None = Otsu
+    Lengths are in *input* pixels unless marked otherwise; angles in degrees, counter-clockwise
+    as seen on screen. See ``finger3d.preprocess`` for the steps.
+    """
+
+    # segmentation
+    segmentation_threshold: float | None = None  # grey level in (0, 1); None = Otsu
     smoothing_sigma_px: float = 2.0              # Gaussian blur before thresholding (input px)
     border_smoothing_px: int = 7                 # morphological open/close radius of the mask
+    min_contrast: float = 0.04                   # 1..99 percentile grey range below = "uniform"
+    min_finger_area_fraction: float = 0.01       # smaller largest region = "no finger"
+    # enhancement
     clahe_clip_limit: float = 2.0
     clahe_tile_size: int = 8                     # tiles per side of the CLAHE grid
-    target_ridge_period_px: float = TARGET_RIDGE_PERIOD_PX
+    # scale
+    target_ridge_period_px: float = TARGET_RIDGE_PERIOD_PX  # preprocessed px
     central_disk_fraction: float = 0.2           # area of the period disk / area of the finger
+    distal_length_widths: float = 1.5            # the "finger" for the disk: the part within this
+                                                 # many finger widths of the tip (0 = whole mask)
     period_method: Literal["xsignature", "fourier"] = "fourier"
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
     max_ridge_period_px: float = 40.0
-    yaw_deg: float | None = None                 # None = estimate; otherwise override (deg, CCW)
+    min_ridge_quality: float = 0.05              # spectral ridge clarity in the disk, below = no ridges
+    # yaw and tip
+    yaw_deg: float | None = None                 # None = estimate; else the tip direction, CCW from up
     tip_direction: Literal["auto", "up", "down", "left", "right"] = "auto"
+    yaw_iterations: int = 2                      # re-fits of the mid-point line in the rotated frame
+    axis_min_width_fraction: float = 0.6         # chords narrower than this x the typical width
+                                                 # (the rounded tip) are left out of the line fit
+    tip_end_fraction: float = 0.15               # share of the finger length examined at each end
+    # output
     margin_px: int = 16                          # padding around the finger in the output frame
     max_megapixels: float = 50.0                 # input size limit
 

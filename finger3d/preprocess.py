@@ -1,0 +1,510 @@
+"""Paper section 3.1: segmentation, enhancement, period-based scaling and yaw correction.
+
+``preprocess(image, config)`` takes a float32 grey image in [0, 1] (``finger3d.io.load_image``)
+and returns a ``Preprocessed`` result in the *preprocessed frame*: the finger upright with the
+fingertip at the top, the mean ridge period of the central disk scaled to
+``config.target_ridge_period_px`` (10 px, so one pixel is ``units.PIXEL_MM`` = 0.05 mm), and the
+image cropped to the finger with a margin.
+
+Steps (every parameter is a field of ``PreprocessConfig``):
+
+1. *Segmentation*: Gaussian blur, a global threshold (Otsu or a fixed grey level), the largest
+   external contour drawn filled (holes filled), a morphological open/close to smooth the border.
+2. *Enhancement*: CLAHE (OpenCV), background set to 0.
+3. *Scale*: the mean ridge period inside a disk centred at the finger's centroid covering
+   ``central_disk_fraction`` of the finger area (``ridges.mean_ridge_period``, x-signature or
+   local Fourier); scale = target period / measured period.
+4. *Yaw*: the finger's long axis from the mask moments, refined by a least-squares line through
+   the mid-points of the chords across the finger (the paper's row mid-points, taken in a frame
+   where the finger is already roughly vertical, so any input orientation works); the fingertip
+   is the end that the image border does not cut, or else the narrower (rounded) end.
+5. *Warp*: one affine ``transform`` (2x3, input px -> preprocessed px, acting on (x, y, 1) like
+   ``cv2.warpAffine``) made of the scale, the rotation about the centroid and the crop.
+
+Yaw convention: ``yaw_deg`` is the angle, in degrees counter-clockwise *as seen on screen*, from
+"fingertip up" to the fingertip direction in the input image: a fingertip pointing left has yaw
++90, pointing right -90, pointing down 180. The input is rotated by ``-yaw_deg`` to be upright.
+
+``to_preprocessed`` / ``to_input`` are the only resampling helpers between the two frames.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .config import PreprocessConfig
+from .errors import ConfigError, NoFingerError
+from .ridges import coarse_ridge_period, mean_ridge_period
+
+__all__ = ["Preprocessed", "preprocess", "segment_finger", "finger_axis", "to_input",
+           "to_preprocessed"]
+
+
+@dataclass
+class Preprocessed:
+    """The preprocessed image and everything needed to go back to the input frame.
+
+    Attributes
+    ----------
+    image : float32 (H, W) in [0, 1], CLAHE-enhanced, preprocessed frame, 0 outside the mask.
+    mask : bool (H, W), the finger in the preprocessed frame.
+    grey : float32 (H, W) in [0, 1], the un-enhanced input resampled into the preprocessed frame.
+    transform : float64 (2, 3), input px (x, y, 1) -> preprocessed px (cv2.warpAffine convention).
+    input_shape : (rows, cols) of the input image.
+    scale : preprocessed px per input px (= target period / input_ridge_period_px).
+    yaw_deg : fingertip direction in the input, deg CCW on screen from "up" (see module doc).
+    input_ridge_period_px : mean ridge period of the central disk, input px.
+    input_mask : bool (input rows, input cols), the finger in the input frame.
+    disk_centre_xy : (x, y) of the period disk, preprocessed px.
+    disk_radius_px : radius of the period disk, preprocessed px.
+    tip_xy : (x, y) of the fingertip end of the finger axis in the input frame, input px.
+    tip_evidence : how the tip end was decided ("border", "shape", "config" or "yaw override").
+    timings : seconds per stage.
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    grey: np.ndarray
+    transform: np.ndarray
+    input_shape: tuple[int, int]
+    scale: float
+    yaw_deg: float
+    input_ridge_period_px: float
+    input_mask: np.ndarray
+    disk_centre_xy: tuple[float, float]
+    disk_radius_px: float
+    tip_xy: tuple[float, float] = (float("nan"), float("nan"))
+    tip_evidence: str = ""
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the preprocessed frame."""
+        return self.image.shape[:2]
+
+    def to_input(self, map_: np.ndarray) -> np.ndarray:
+        """Resample a preprocessed-frame map into the input frame (NaN / False outside)."""
+        return to_input(map_, self.transform, self.input_shape)
+
+    def to_preprocessed(self, map_: np.ndarray, interpolation: str = "linear") -> np.ndarray:
+        """Resample an input-frame map into the preprocessed frame (NaN / False outside)."""
+        return to_preprocessed(map_, self.transform, self.shape, interpolation)
+
+
+# --------------------------------------------------------------------------------------------
+# resampling between frames
+# --------------------------------------------------------------------------------------------
+def _invert_affine(m: np.ndarray) -> np.ndarray:
+    return cv2.invertAffineTransform(np.asarray(m, np.float64))
+
+
+def _resample(map_: np.ndarray, dst_to_src: np.ndarray, shape: tuple[int, int],
+              interpolation: str) -> np.ndarray:
+    """Sample ``map_`` (H, W) or (C, H, W) at dst_to_src(x, y) for every pixel of ``shape``."""
+    arr = np.asarray(map_)
+    h, w = int(shape[0]), int(shape[1])
+    if arr.ndim not in (2, 3):
+        raise ValueError(f"expected a (H, W) or (C, H, W) map, got shape {arr.shape}")
+    sh, sw = arr.shape[-2:]
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    a = dst_to_src
+    mx = (a[0, 0] * xs + a[0, 1] * ys + a[0, 2]).astype(np.float32)
+    my = (a[1, 0] * xs + a[1, 1] * ys + a[1, 2]).astype(np.float32)
+    nearest = interpolation == "nearest" or arr.dtype == bool or np.issubdtype(arr.dtype, np.integer)
+    if nearest:
+        ix, iy = np.rint(mx).astype(np.int64), np.rint(my).astype(np.int64)
+        inside = (ix >= 0) & (ix < sw) & (iy >= 0) & (iy < sh)
+        ixc, iyc = np.clip(ix, 0, sw - 1), np.clip(iy, 0, sh - 1)
+        out = arr[..., iyc, ixc]
+        if arr.dtype == bool:
+            return out & inside
+        if np.issubdtype(arr.dtype, np.floating):
+            return np.where(inside, out, np.nan).astype(arr.dtype)
+        return np.where(inside, out, 0).astype(arr.dtype)      # labels: 0 outside
+    if interpolation not in ("linear", "cubic"):
+        raise ValueError(f"interpolation must be 'linear', 'cubic' or 'nearest', not {interpolation!r}")
+    flag = cv2.INTER_LINEAR if interpolation == "linear" else cv2.INTER_CUBIC
+    src = arr.astype(np.float32) if arr.dtype != np.float64 else arr
+    planes = src[None] if src.ndim == 2 else src
+    out = np.stack([cv2.remap(np.ascontiguousarray(p), mx, my, flag, borderMode=cv2.BORDER_CONSTANT,
+                              borderValue=np.nan) for p in planes])
+    return out[0] if arr.ndim == 2 else out
+
+
+def to_preprocessed(map_: np.ndarray, transform: np.ndarray, shape: tuple[int, int],
+                    interpolation: str = "linear") -> np.ndarray:
+    """Resample an input-frame map into the preprocessed frame of size ``shape`` (rows, cols).
+
+    ``map_`` is (H, W) or (C, H, W) (each channel resampled alone: vector maps such as gradients
+    are *not* rotated or rescaled here). Floats: bilinear (or ``interpolation="cubic"``/
+    ``"nearest"``), NaN outside the input. Bool / integer maps (masks, labels): nearest, False / 0
+    outside.
+    """
+    return _resample(map_, _invert_affine(transform), shape, interpolation)
+
+
+def to_input(map_: np.ndarray, transform: np.ndarray, input_shape: tuple[int, int],
+             interpolation: str = "linear") -> np.ndarray:
+    """Resample a preprocessed-frame map back into the input frame (``input_shape`` rows, cols).
+
+    Same rules as ``to_preprocessed``: floats bilinear with NaN outside the preprocessed frame
+    (and NaN where the map is NaN), bool / integer maps nearest with False / 0 outside.
+    """
+    return _resample(map_, np.asarray(transform, np.float64), input_shape, interpolation)
+
+
+# --------------------------------------------------------------------------------------------
+# segmentation
+# --------------------------------------------------------------------------------------------
+def _disk_kernel(radius: int) -> np.ndarray:
+    r = max(int(radius), 1)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def _largest_filled(binary: np.ndarray) -> np.ndarray:
+    """The largest external contour of a uint8 0/1 image, drawn filled (holes filled)."""
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.zeros_like(binary)
+    if not contours:
+        return out
+    big = max(contours, key=cv2.contourArea)
+    cv2.drawContours(out, [big], -1, 1, thickness=cv2.FILLED)
+    return out
+
+
+def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndarray, float]:
+    """Finger mask (bool, input frame) and the threshold used (grey level in [0, 1]).
+
+    The finger is taken as the bright class (contactless photos light the finger against a dark
+    background); if the bright class covers most of the image border, the polarity is flipped.
+    """
+    img = np.asarray(image, np.float32)
+    blur = cv2.GaussianBlur(img, (0, 0), config.smoothing_sigma_px) if config.smoothing_sigma_px > 0 else img
+    u8 = np.clip(blur * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    if config.segmentation_threshold is None:
+        t, binary = cv2.threshold(u8, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        thr = float(t) / 255.0
+    else:
+        thr = float(config.segmentation_threshold)
+        binary = (blur > thr).astype(np.uint8)
+    border = np.concatenate([binary[0], binary[-1], binary[:, 0], binary[:, -1]])
+    if border.mean() > 0.5:
+        binary = 1 - binary
+    mask = _largest_filled(binary)
+    r = int(config.border_smoothing_px)
+    if r > 0 and mask.any():
+        k = _disk_kernel(r)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k, borderType=cv2.BORDER_REPLICATE)
+        mask = _largest_filled(mask)
+    return mask.astype(bool), thr
+
+
+# --------------------------------------------------------------------------------------------
+# axis, yaw and tip
+# --------------------------------------------------------------------------------------------
+def _moments_axis(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid (x, y) and unit long-axis direction (image coords) from second moments."""
+    mo = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    c = np.array([mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]])
+    ang = 0.5 * np.arctan2(2 * mo["mu11"], mo["mu20"] - mo["mu02"])
+    return c, np.array([np.cos(ang), np.sin(ang)])
+
+
+def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows y, chord mid-points x and widths of every row of a (roughly vertical) finger mask.
+
+    Rows narrower than ``min_width_fraction`` x the 90th-percentile width (the rounded tip, a
+    sliver at a border) are left out.
+    """
+    m = mask_u8.astype(bool)
+    rows = np.nonzero(m.any(axis=1))[0]
+    if rows.size == 0:
+        return rows, rows.astype(float), rows.astype(float)
+    sub = m[rows]
+    w = sub.shape[1]
+    first = sub.argmax(axis=1)
+    last = w - 1 - sub[:, ::-1].argmax(axis=1)
+    width = (last - first + 1).astype(float)
+    keep = width >= min_width_fraction * np.quantile(width, 0.9)
+    return rows[keep].astype(float), 0.5 * (first[keep] + last[keep]), width[keep]
+
+
+def _rotation_about(centre: np.ndarray, angle_deg: float, scale: float = 1.0) -> np.ndarray:
+    """2x3 affine: rotate by ``angle_deg`` CCW on screen about ``centre`` (x, y) and scale."""
+    return cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), float(angle_deg), float(scale))
+
+
+@dataclass
+class FingerAxis:
+    """The finger's centre line in the input frame.
+
+    ``centre`` (x, y) input px (mask centroid); ``direction`` unit vector (image coords, y down)
+    pointing from the base to the fingertip; ``yaw_deg`` as in the module doc; ``tip_xy`` the
+    end of the mask along the axis on the tip side; ``evidence`` how the tip was decided;
+    ``length_px`` the extent of the mask along the axis; ``width_px`` the median width of the
+    finger across the axis (chords of the fitted rows).
+    """
+
+    centre: np.ndarray
+    direction: np.ndarray
+    yaw_deg: float
+    tip_xy: tuple[float, float]
+    evidence: str
+    length_px: float
+    width_px: float
+
+
+def _yaw_from_direction(d: np.ndarray) -> float:
+    """Yaw (deg CCW on screen from up) of a tip direction given in image coords (y down)."""
+    return float(np.degrees(np.arctan2(-d[0], -d[1])))
+
+
+def _direction_from_yaw(yaw_deg: float) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    return np.array([-np.sin(a), -np.cos(a)])
+
+
+def finger_axis(mask: np.ndarray, config: PreprocessConfig) -> FingerAxis:
+    """Long axis, yaw and fingertip end of a finger mask (input frame).
+
+    The axis starts from the mask moments; the mask is rotated so that this axis is vertical and
+    a least-squares line x = a y + b is fitted through the row mid-points (paper 3.1); this is
+    repeated ``config.yaw_iterations`` times. The tip end is then decided (module doc).
+    """
+    m8 = mask.astype(np.uint8)
+    h, w = m8.shape
+    centre, d = _moments_axis(m8)
+    # the axis as a vertical-ish direction pointing "up" in the rotated frame (sign fixed later)
+    angle = _yaw_from_direction(d if d[1] < 0 else -d)
+    width = float("nan")
+    for _ in range(max(int(config.yaw_iterations), 1)):
+        rot = _rotation_about(centre, -angle)
+        big = int(np.ceil(np.hypot(h, w)))
+        rot[:, 2] += (big / 2.0 - centre)               # keep the whole mask in view
+        rm = cv2.warpAffine(m8, rot, (big, big), flags=cv2.INTER_NEAREST)
+        ys, xs, widths = _chord_midpoints(rm, config.axis_min_width_fraction)
+        if ys.size < 3:
+            break
+        width = float(np.median(widths))
+        a, _b = np.polyfit(ys, xs, 1)
+        # a line x = a y + b in the rotated frame leans by atan(a) (positive a: bottom to the
+        # right, i.e. the upper end leans left = CCW on screen)
+        angle = angle + float(np.degrees(np.arctan(a)))
+    up = _direction_from_yaw(angle)                     # one of the two axis directions
+    # extent along the axis, both ends
+    ys_all, xs_all = np.nonzero(m8)
+    t = (xs_all - centre[0]) * up[0] + (ys_all - centre[1]) * up[1]
+    t_hi, t_lo = float(t.max()), float(t.min())
+    length = t_hi - t_lo
+    if config.yaw_deg is not None:
+        yaw = float(config.yaw_deg)
+        dirn = _direction_from_yaw(yaw)
+        s = (xs_all - centre[0]) * dirn[0] + (ys_all - centre[1]) * dirn[1]
+        tip = centre + float(s.max()) * dirn
+        return FingerAxis(centre, dirn, yaw, (float(tip[0]), float(tip[1])), "yaw override",
+                          length, width)
+    sign, evidence = _tip_sign(m8, xs_all, ys_all, t, t_lo, t_hi, up, config)
+    dirn = up * sign
+    yaw = _yaw_from_direction(dirn)
+    tip = centre + (t_hi * up if sign > 0 else t_lo * up)
+    return FingerAxis(centre, dirn, yaw, (float(tip[0]), float(tip[1])), evidence, length, width)
+
+
+def _tip_sign(m8: np.ndarray, xs: np.ndarray, ys: np.ndarray, t: np.ndarray, t_lo: float,
+              t_hi: float, up: np.ndarray, config: PreprocessConfig) -> tuple[int, str]:
+    """+1 if the fingertip is at the ``t_hi`` end of the axis, -1 if at ``t_lo``."""
+    if config.tip_direction != "auto":
+        want = {"up": (0.0, -1.0), "down": (0.0, 1.0), "left": (-1.0, 0.0),
+                "right": (1.0, 0.0)}[config.tip_direction]
+        return (1 if float(np.dot(up, want)) >= 0 else -1), "config"
+    h, w = m8.shape
+    length = max(t_hi - t_lo, 1.0)
+    band = config.tip_end_fraction * length
+    # mask pixels on the image border (1 px frame), per end of the axis
+    on_border = (xs == 0) | (ys == 0) | (xs == w - 1) | (ys == h - 1)
+    near_hi, near_lo = t >= t_hi - band, t <= t_lo + band
+    cut_hi = float(np.count_nonzero(on_border & near_hi))
+    cut_lo = float(np.count_nonzero(on_border & near_lo))
+    # width across the axis: the tip end is rounded, so its end band is narrower
+    perp = np.array([-up[1], up[0]])
+    s = (xs - xs.mean()) * perp[0] + (ys - ys.mean()) * perp[1]
+    width_hi = float(np.ptp(s[near_hi])) if near_hi.any() else 0.0
+    width_lo = float(np.ptp(s[near_lo])) if near_lo.any() else 0.0
+    area_hi, area_lo = float(np.count_nonzero(near_hi)), float(np.count_nonzero(near_lo))
+    # cut evidence: border pixels relative to the finger width
+    wref = max(width_hi, width_lo, 1.0)
+    if abs(cut_hi - cut_lo) > 0.25 * wref:
+        return (1 if cut_hi < cut_lo else -1), "border"
+    return (1 if area_hi < area_lo else -1), "shape"
+
+
+# --------------------------------------------------------------------------------------------
+# the stage
+# --------------------------------------------------------------------------------------------
+def _check_config(c: PreprocessConfig) -> None:
+    problems = []
+    if c.segmentation_threshold is not None and not 0.0 < c.segmentation_threshold < 1.0:
+        problems.append("segmentation_threshold must be in (0, 1) or None")
+    if c.clahe_clip_limit <= 0:
+        problems.append("clahe_clip_limit must be > 0")
+    if c.clahe_tile_size < 1:
+        problems.append("clahe_tile_size must be >= 1")
+    if not 0.0 < c.central_disk_fraction <= 1.0:
+        problems.append("central_disk_fraction must be in (0, 1]")
+    if not 0 < c.min_ridge_period_px < c.max_ridge_period_px:
+        problems.append("need 0 < min_ridge_period_px < max_ridge_period_px")
+    if c.target_ridge_period_px <= 0:
+        problems.append("target_ridge_period_px must be > 0")
+    if c.period_method not in ("fourier", "xsignature"):
+        problems.append("period_method must be 'fourier' or 'xsignature'")
+    if c.tip_direction not in ("auto", "up", "down", "left", "right"):
+        problems.append("tip_direction must be auto, up, down, left or right")
+    if c.margin_px < 0 or c.smoothing_sigma_px < 0 or c.border_smoothing_px < 0:
+        problems.append("margin_px, smoothing_sigma_px and border_smoothing_px must be >= 0")
+    if problems:
+        raise ConfigError("invalid PreprocessConfig: " + "; ".join(problems))
+
+
+def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Preprocessed:
+    """Segment, enhance, scale to a 10 px mean ridge period and rotate the finger upright.
+
+    Parameters
+    ----------
+    image : float32 (H, W) grey in [0, 1] (``finger3d.io.load_image``); other dtypes are
+        converted by ``finger3d.io.as_float_image``.
+    config : ``PreprocessConfig`` (defaults if None).
+
+    Raises
+    ------
+    NoFingerError : blank or uniform image, no finger-sized region, or no ridge pattern in the
+        central disk.
+    ConfigError : a config value out of range.
+    """
+    from .io import as_float_image
+
+    cfg = config or PreprocessConfig()
+    _check_config(cfg)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    img = as_float_image(image)
+    h, w = img.shape
+    lo, hi = np.percentile(img[::4, ::4], [1, 99])
+    if hi - lo < cfg.min_contrast:
+        raise NoFingerError(f"the image is uniform (grey levels {lo:.3f}..{hi:.3f}); "
+                            "no finger to segment")
+
+    # 1. segmentation
+    mask, thr = segment_finger(img, cfg)
+    area = int(np.count_nonzero(mask))
+    if area < cfg.min_finger_area_fraction * h * w or area < 32 * 32:
+        raise NoFingerError(f"no finger-sized region found (largest region {area} px of {h * w}, "
+                            f"threshold {thr:.3f})")
+    if area > 0.995 * h * w:
+        raise NoFingerError("segmentation found no background (the threshold "
+                            f"{thr:.3f} keeps the whole image); no finger outline")
+    t1 = time.perf_counter()
+    timings["segment"] = t1 - t0
+
+    # 2. enhancement
+    u8 = np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    tiles = int(cfg.clahe_tile_size)
+    clahe = cv2.createCLAHE(clipLimit=float(cfg.clahe_clip_limit), tileGridSize=(tiles, tiles))
+    enhanced = clahe.apply(u8).astype(np.float32) / 255.0
+    t2 = time.perf_counter()
+    timings["enhance"] = t2 - t1
+
+    # 3. yaw and tip
+    axis = finger_axis(mask, cfg)
+    t3 = time.perf_counter()
+    timings["yaw"] = t3 - t2
+
+    # 4. scale from the mean period in the central disk of the distal phalanx
+    cx, cy, radius = central_disk(mask, axis, cfg)
+    period, quality = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
+    if not np.isfinite(period) or quality < cfg.min_ridge_quality:
+        raise NoFingerError(f"no ridge pattern found in the central disk of the finger (ridge "
+                            f"clarity {quality:.2f} < {cfg.min_ridge_quality:.2f})")
+    scale = float(cfg.target_ridge_period_px / period)
+    t4 = time.perf_counter()
+    timings["period"] = t4 - t3
+
+    # 5. one affine: scale + rotation about the centroid, then the crop with a margin
+    m = _rotation_about(axis.centre, -axis.yaw_deg, scale)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    pts = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
+    tp = pts @ m[:, :2].T + m[:, 2]
+    x0, y0 = tp.min(axis=0) - cfg.margin_px
+    x1, y1 = tp.max(axis=0) + cfg.margin_px
+    m[:, 2] -= (np.floor(x0), np.floor(y0))
+    out_w = int(np.ceil(x1) - np.floor(x0)) + 1
+    out_h = int(np.ceil(y1) - np.floor(y0)) + 1
+    src_grey, src_enh = img, np.where(mask, enhanced, 0.0).astype(np.float32)
+    if scale < 1.0:                                     # anti-alias before shrinking
+        sigma = 0.45 * np.sqrt(1.0 / scale ** 2 - 1.0)
+        src_grey = cv2.GaussianBlur(src_grey, (0, 0), sigma)
+        src_enh = cv2.GaussianBlur(src_enh, (0, 0), sigma)
+    size = (out_w, out_h)
+    grey_p = cv2.warpAffine(src_grey, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    enh_p = cv2.warpAffine(src_enh, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    mask_p = cv2.warpAffine(mask.astype(np.float32), m, size, flags=cv2.INTER_LINEAR) >= 0.5
+    enh_p = np.where(mask_p, np.clip(enh_p, 0.0, 1.0), 0.0).astype(np.float32)
+    grey_p = np.clip(grey_p, 0.0, 1.0).astype(np.float32)
+    centre_p = m @ np.array([cx, cy, 1.0])
+    t5 = time.perf_counter()
+    timings["warp"] = t5 - t4
+    timings["total"] = t5 - t0
+    return Preprocessed(
+        image=enh_p, mask=mask_p, grey=grey_p, transform=m, input_shape=(h, w), scale=scale,
+        yaw_deg=float(axis.yaw_deg), input_ridge_period_px=float(period), input_mask=mask,
+        disk_centre_xy=(float(centre_p[0]), float(centre_p[1])),
+        disk_radius_px=float(radius * scale), tip_xy=axis.tip_xy,
+        tip_evidence=axis.evidence, timings=timings)
+
+
+def central_disk(mask: np.ndarray, axis: FingerAxis,
+                 cfg: PreprocessConfig) -> tuple[float, float, float]:
+    """The period disk (cx, cy, radius), input px.
+
+    The paper takes the disk at the geometric centre of the finger region, covering about 20%
+    of it. A photo often shows more than the distal phalanx (the joint crease and beyond), which
+    would move that centre off the pad; so the region is the part of the mask within
+    ``cfg.distal_length_widths`` finger widths of the tip (the whole mask when
+    ``distal_length_widths`` is 0 or the finger is shorter). The disk is centred at that
+    region's centroid (moved onto the nearest finger pixel if outside) and covers
+    ``cfg.central_disk_fraction`` of its area.
+    """
+    ys, xs = np.nonzero(mask)
+    region = np.ones(xs.size, bool)
+    if cfg.distal_length_widths > 0 and np.isfinite(axis.width_px):
+        d = axis.direction
+        s = (xs - axis.tip_xy[0]) * d[0] + (ys - axis.tip_xy[1]) * d[1]   # <= 0, 0 at the tip
+        region = s >= -cfg.distal_length_widths * axis.width_px
+        if region.sum() < 0.05 * xs.size:
+            region[:] = True
+    cx, cy = float(xs[region].mean()), float(ys[region].mean())
+    radius = float(np.sqrt(cfg.central_disk_fraction * region.sum() / np.pi))
+    if not mask[int(round(cy)), int(round(cx))]:
+        k = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
+        cx, cy = float(xs[k]), float(ys[k])
+    return cx, cy, radius
+
+
+def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, float, float],
+                 cfg: PreprocessConfig) -> tuple[float, float]:
+    """Mean ridge period (input px) in the central disk and a ridge-clarity figure in [0, 1]."""
+    cx, cy, r = disk
+    h, w = mask.shape
+    pad = int(np.ceil(r + 2 * cfg.max_ridge_period_px))
+    y0, y1 = max(int(cy) - pad, 0), min(int(cy) + pad + 1, h)
+    x0, x1 = max(int(cx) - pad, 0), min(int(cx) + pad + 1, w)
+    sub, msub = enhanced[y0:y1, x0:x1], mask[y0:y1, x0:x1]
+    _, quality = coarse_ridge_period(sub, msub, cfg.min_ridge_period_px, cfg.max_ridge_period_px)
+    period = mean_ridge_period(sub, msub, method=cfg.period_method,
+                               region=(cx - x0, cy - y0, r),
+                               min_period_px=cfg.min_ridge_period_px,
+                               max_period_px=cfg.max_ridge_period_px)
+    return period, quality
