@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import logging
 import os
 import resource
 import time
@@ -256,7 +257,7 @@ def _run_dask(todo: list[BatchItem], config: PipelineConfig, options: ExportOpti
 
             raise ConfigError(f"--workers must be >= 1 (or 0 for no Dask), got {workers}")
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
         summary.workers = len(client.scheduler_info().get("workers", {})) or workers
