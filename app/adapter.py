@@ -31,8 +31,12 @@ def _optional(module: str) -> Any | None:
 
 
 def pipeline_available() -> bool:
-    """True when ``finger3d.reconstruct`` and every stage module it calls can be imported."""
-    return all(_optional(m) is not None for m in _STAGE_MODULES)
+    """True when ``finger3d.reconstruct``, every stage module it calls and the weights exist."""
+    if not all(_optional(m) is not None for m in _STAGE_MODULES):
+        return False
+    from finger3d.pipeline import weights_path
+
+    return weights_path(PipelineConfig().network).is_file()
 
 
 def reconstruct(image: np.ndarray, config: PipelineConfig):

@@ -21,6 +21,7 @@ from finger3d.errors import Finger3DError
 from finger3d.io import decode_image, read_image
 
 from . import adapter, downloads, panels
+from .cache import ResultCache
 from .controls import Controls
 from .results import Result, Source, reference_template, run_job
 from .samples import Sample
@@ -55,9 +56,10 @@ class ClientApp:
     """GUI, scene and state of one connected client."""
 
     def __init__(self, client: viser.ClientHandle, pool: Executor, gallery: list[Sample],
-                 options: AppOptions, initial: Sample | None) -> None:
+                 options: AppOptions, initial: Sample | None, cache: ResultCache | None = None) -> None:
         self.client = client
         self.pool = pool
+        self.cache = cache if cache is not None else ResultCache(0)
         self.gallery = gallery
         self.options = options
         self.session = Session(client.client_id, options.base_config)
@@ -146,8 +148,24 @@ class ClientApp:
         self.pool.submit(self._guard, self._load_and_run, gen, sample)
 
     def _load_and_run(self, gen: int, sample: Sample) -> None:
-        source = load_source(sample)
-        self._run(gen, source)
+        hit = self.cache.get(ResultCache.key(sample, self.controls.config(), self._methods()))
+        if hit is not None:  # another tab already ran this sample with these parameters
+            self._show_finished(gen, hit)
+            return
+        self._run(gen, load_source(sample))
+
+    def _show_finished(self, gen: int, result: Result) -> None:
+        if not self.session.is_current(gen):
+            return
+        self.session.source, self.session.result = result.source, result
+        self.controls.show_estimated_yaw(adapter.yaw_of(result.rec))
+        self._redraw_scene()
+        self._redraw_panels()
+        self.timings.content = panels.timings_html(result)
+        self.progress.animated = False
+        self.progress.value = 100.0
+        self.set_status(f"{result.source.sample.label}: done in {result.wall_seconds:.1f} s "
+                        f"({len(result.unwarps)} unwarps, shared result).")
 
     def on_upload(self, name: str, content: bytes) -> None:
         """Validate an uploaded file; on success reconstruct it, otherwise say why in the page."""
@@ -209,7 +227,10 @@ class ClientApp:
 
         result = run_job(source, config, previous, self._methods(), progress,
                          cancelled=lambda: not self.session.is_current(gen))
-        if result is None or not self.session.is_current(gen):
+        if result is None:
+            return
+        self.cache.put(ResultCache.key(result, config, self._methods()), result)
+        if not self.session.is_current(gen):
             return
         self.progress.animated = False
         self.progress.value = 100.0

@@ -132,5 +132,11 @@ def fit_width(rgb: np.ndarray, max_width: int) -> np.ndarray:
 
 
 def data_uri(rgb: np.ndarray) -> str:
-    """PNG data URI of a uint8 image (lossless, so ridges stay sharp)."""
-    return "data:image/png;base64," + base64.b64encode(encode_png(rgb)).decode("ascii")
+    """PNG data URI of a uint8 grey or RGB image (lossless, so ridges stay sharp; fast zlib level)."""
+    arr = np.ascontiguousarray(rgb)
+    if arr.ndim == 3:
+        arr = arr[..., ::-1]  # OpenCV writes BGR
+    ok, buf = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:  # pragma: no cover - OpenCV refuses only empty images
+        buf = np.frombuffer(encode_png(rgb), np.uint8)
+    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")

@@ -11,9 +11,9 @@ import math
 import numpy as np
 
 from . import adapter, imaging
-from .results import Result, UnwarpCard
+from .results import Result, UnwarpCard, rmse
 
-MAX_PANEL_PX = 900  # maps are shrunk to this width before sending (unwarps are sent at full size)
+MAX_PANEL_PX = 640  # maps are shrunk to this width before sending (unwarps are sent at full size)
 
 UNWARP_TITLES = {
     "raw": "raw", "cylindrical": "cylindrical", "ellipsoidal": "ellipsoidal",
@@ -21,11 +21,12 @@ UNWARP_TITLES = {
 }
 
 
-def figure(name: str, rgb: np.ndarray, title: str, lines: tuple[str, ...] = ()) -> str:
-    """One captioned picture."""
+def figure(name: str, rgb: np.ndarray | str, title: str, lines: tuple[str, ...] = ()) -> str:
+    """One captioned picture (``rgb``: uint8 image, or an already encoded data URI)."""
     cap = "".join(f"<div>{html.escape(t)}</div>" for t in lines)
+    uri = rgb if isinstance(rgb, str) else imaging.data_uri(rgb)
     return (f'<figure data-panel="{html.escape(name)}" style="margin:0">'
-            f'<img alt="{html.escape(title)}" src="{imaging.data_uri(rgb)}" '
+            f'<img alt="{html.escape(title)}" src="{uri}" '
             f'style="width:100%;image-rendering:auto;border:1px solid #ddd"/>'
             f'<figcaption style="font-size:12px;line-height:1.3">'
             f'<b>{html.escape(title)}</b>{cap}</figcaption></figure>')
@@ -71,7 +72,14 @@ def preprocessed_picture(result: Result) -> np.ndarray:
 
 
 def maps_html(result: Result, columns: int = 2) -> str:
-    """Input, preprocessed, orientation, period, gradient and depth panels."""
+    """Input, preprocessed, orientation, period, gradient and depth panels (rendered once)."""
+    key = f"maps{columns}"
+    if key not in result.html:
+        result.html[key] = _maps_html(result, columns)
+    return result.html[key]
+
+
+def _maps_html(result: Result, columns: int) -> str:
     rec = result.rec
     yaw = adapter.yaw_of(rec)
     yaw_txt = f"yaw {yaw:+.1f} deg" if yaw is not None else ""
@@ -99,6 +107,14 @@ def maps_html(result: Result, columns: int = 2) -> str:
 
 def errors_html(result: Result, columns: int = 2) -> str:
     """Error heatmaps with colour bar and RMSE, or a note when there is no ground truth."""
+    done = sum(c.position_error is not None for c in result.unwarps.values())
+    key = f"errors{columns}-{done}"
+    if key not in result.html:
+        result.html[key] = _errors_html(result, columns)
+    return result.html[key]
+
+
+def _errors_html(result: Result, columns: int) -> str:
     if result.source.truth is None:
         return note("No ground truth for this image: error maps are shown for synthetic samples.")
     if not result.errors and not any(c.position_error is not None for c in result.unwarps.values()):
@@ -112,8 +128,6 @@ def errors_html(result: Result, columns: int = 2) -> str:
     for method, card in result.unwarps.items():
         if card.position_error is None:
             continue
-        from .results import rmse
-
         text = f"RMSE {rmse(card.position_error):.3g} mm"
         pic = _map_picture(card.position_error, "inferno", "mm", text=text)
         cells.append(figure(f"unwarp-error-{method}", pic,
@@ -155,7 +169,9 @@ def unwarps_html(result: Result | None, methods: tuple[str, ...], columns: int, 
                  else "no reference print")
         lines = (f"{card.seconds:.2f} s; period spread {_fmt_optional(card.spread, '{:.3f}')}",
                  score + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
-        cells.append(figure(f"unwarp-{method}", unwarp_picture(card, minutiae), title, lines))
+        if minutiae not in card.pictures:
+            card.pictures[minutiae] = imaging.data_uri(unwarp_picture(card, minutiae))
+        cells.append(figure(f"unwarp-{method}", card.pictures[minutiae], title, lines))
     return grid(cells, columns)
 
 

@@ -43,6 +43,7 @@ class UnwarpCard:
     minutiae: np.ndarray | None = None  # (N, 5) x, y, angle, kind, reliability
     position_error: np.ndarray | None = None  # mm per preprocessed pixel (truth only)
     error: str | None = None            # message when this method failed
+    pictures: dict[bool, str] = field(default_factory=dict, repr=False)  # data URI per overlay flag
 
 
 @dataclass
@@ -65,6 +66,7 @@ class Result:
     errors: dict[str, ErrorMap] = field(default_factory=dict)
     unwarps: dict[str, UnwarpCard] = field(default_factory=dict)
     wall_seconds: float = 0.0
+    html: dict[str, str] = field(default_factory=dict, repr=False)  # rendered panels, by name
 
     @property
     def timings(self) -> dict[str, float]:

@@ -10,6 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import viser
 
+from .cache import ResultCache
 from .client import AppOptions, ClientApp
 from .samples import Sample, gallery
 
@@ -28,6 +29,7 @@ class FingerApp:
         if self.initial is not None and self.initial not in self.gallery:
             self.gallery = [self.initial] + self.gallery
         self.pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="finger3d-run")
+        self.cache = ResultCache(8)
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -46,7 +48,7 @@ class FingerApp:
         return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        app = ClientApp(client, self.pool, self.gallery, self.options, self.initial)
+        app = ClientApp(client, self.pool, self.gallery, self.options, self.initial, self.cache)
         with self._lock:
             self.clients[client.client_id] = app
 

@@ -1,0 +1,240 @@
+"""End-to-end tests of the app in Debian's chromium, driven by Playwright (sync API).
+
+One app server (free port, background thread) and one browser serve the whole module. Each test
+looks at what a user sees: the controls, the unwarped prints (compared by their pixels), the 3D
+canvas, and the status line. Screenshots go to ``test-artifacts/``.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run"]
+ROOT = Path(__file__).resolve().parent.parent
+ARTIFACTS = ROOT / "test-artifacts"
+UPLOAD_LIMIT = 2 * 2**20  # small limit so the oversize test sends little
+RUN_TIMEOUT_S = 150.0
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"{CHROMIUM} is not installed "
+                       "(apt-get install chromium); the browser tests need Debian's chromium"),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app_server():
+    from app import AppOptions, FingerApp
+    from finger3d.config import PipelineConfig, UnwarpConfig
+
+    base = PipelineConfig(unwarp=UnwarpConfig(nonparametric_iterations=20))  # keep runs short
+    srv = FingerApp("127.0.0.1", _free_port(), options=AppOptions(max_upload_bytes=UPLOAD_LIMIT,
+                                                                  base_config=base), workers=4)
+    assert srv.initial is not None, "no bundled sample to start with"
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield b
+        b.close()
+
+
+def _open(browser, app_server):
+    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page.goto(app_server.url)
+    _wait_done(page)
+    return page
+
+
+@pytest.fixture(scope="module")
+def page(browser, app_server):
+    p = _open(browser, app_server)
+    yield p
+    p.close()
+
+
+def _status(page) -> str:
+    return page.locator("[data-role]").first.inner_text()
+
+
+def _wait_done(page, previous: str | None = None, timeout: float = RUN_TIMEOUT_S) -> str:
+    """Wait until the status line says a run finished (and differs from ``previous``)."""
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        loc = page.locator('[data-role="status"]')
+        if loc.count():
+            text = loc.first.inner_text()
+            if "done in" in text and text != previous and page.locator(
+                    '[data-panel="unwarp-rotate+unwarp"] img').count():
+                return text
+        if page.locator('[data-role="error"]').count():
+            raise AssertionError(f"the app reported an error: {_status(page)}")
+        page.wait_for_timeout(250)
+    raise AssertionError(f"no finished run after {timeout:.0f} s; status: {_status(page)!r}")
+
+
+def _panel_pixels(page, name: str) -> np.ndarray:
+    """Decoded pixels of the picture in ``[data-panel=name]`` (grey uint8)."""
+    from PIL import Image
+
+    src = page.locator(f'[data-panel="{name}"] img').first.get_attribute("src")
+    assert src and src.startswith("data:image/png;base64,")
+    with Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1]))) as im:
+        return np.asarray(im.convert("L"))
+
+
+def _differ(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean absolute grey difference, or 255 when the shapes differ."""
+    if a.shape != b.shape:
+        return 255.0
+    return float(np.mean(np.abs(a.astype(np.int16) - b.astype(np.int16))))
+
+
+def _close_notifications(page) -> None:
+    for button in page.locator(".mantine-Notification-closeButton, .mantine-Notifications-root button").all():
+        try:
+            button.click(timeout=1000)
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+
+def _canvas_shot(page, path: Path) -> np.ndarray:
+    """Screenshot of the largest canvas (the 3D view) as an RGB array."""
+    from PIL import Image
+
+    canvases = page.locator("canvas").all()
+    sizes = [(c.bounding_box() or {"width": 0, "height": 0}) for c in canvases]
+    big = canvases[int(np.argmax([s["width"] * s["height"] for s in sizes]))]
+    png = big.screenshot(path=str(path))
+    with Image.open(io.BytesIO(png)) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _session_of(app_server, index: int = -1):
+    return list(app_server.clients.values())[index].session
+
+
+def test_page_loads_with_controls(page, app_server):
+    page.screenshot(path=str(ARTIFACTS / "app-loaded.png"))
+    for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Target period (px)",
+                  "Central disk frac.", "Integration", "Non-param. iters", "Mesh colour"):
+        assert page.get_by_text(label, exact=True).count() >= 1, label
+    assert page.locator("[role=slider]").count() >= 6
+    for name in ("Load sample", "Upload photo", "Reset parameters", "Mesh (PLY)", "Mesh (GLB)",
+                 "Unwarped prints (ZIP)", "Report (JSON)"):
+        assert page.get_by_role("button", name=name).count() == 1, name
+    for method in ("raw", "cylindrical", "ellipsoidal", "nonparametric", "rotate", "rotate+unwarp"):
+        pix = _panel_pixels(page, f"unwarp-{method}")
+        assert pix.shape[0] > 100 and pix.std() > 5, method  # a print, not a blank
+    assert page.locator('[data-panel="timings"]').count() == 1
+    assert "preprocess" in page.locator('[data-panel="timings"]').inner_text()
+
+
+def test_yaw_slider_changes_unwarps(page, app_server):
+    before = {m: _panel_pixels(page, f"unwarp-{m}") for m in ("ellipsoidal", "rotate+unwarp")}
+    status = _status(page)
+    page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-before.png"))
+    slider = page.locator('[role=slider][aria-valuemin="-60"]')
+    slider.focus()
+    for _ in range(12):
+        slider.press("ArrowRight")
+    _wait_done(page, previous=status)
+    page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-after.png"))
+    session = _session_of(app_server, 0)
+    assert session.result.config.preprocess.yaw_deg is not None  # the override reached the config
+    for m, old in before.items():
+        assert _differ(old, _panel_pixels(page, f"unwarp-{m}")) > 2.0, m
+
+
+def test_upload_replaces_mesh(page, app_server):
+    _close_notifications(page)
+    session = _session_of(app_server, 0)
+    old_label, old_mesh = session.source.sample.label, session.result
+    shot_before = _canvas_shot(page, ARTIFACTS / "app-3d-before-upload.png")
+    status = _status(page)
+    new_photo = ROOT / "assets" / "real" / "ds1" / "raw" / "2_6_1_0.png"
+    page.locator("input[type=file]").set_input_files(str(new_photo))
+    _wait_done(page, previous=status)
+    assert session.source.sample.label == new_photo.name != old_label
+    assert session.result is not old_mesh
+    page.wait_for_timeout(1500)  # let the new mesh reach the canvas
+    shot_after = _canvas_shot(page, ARTIFACTS / "app-3d-after-upload.png")
+    assert _differ(shot_before.mean(2), shot_after.mean(2)) > 0.5
+
+
+def test_invalid_upload_shows_error(page, app_server, tmp_path):
+    session = _session_of(app_server, 0)
+    label, result = session.source.sample.label, session.result
+    before = _panel_pixels(page, "unwarp-ellipsoidal")
+    bad = tmp_path / "notes.txt"
+    bad.write_text("this is not a photo of a finger\n")
+    page.locator("input[type=file]").set_input_files(str(bad))
+    page.locator('[data-role="error"]').wait_for(timeout=20000)
+    assert "not a readable image" in _status(page) and "Nothing was changed" in _status(page)
+    big = tmp_path / "huge.png"
+    big.write_bytes(os.urandom(UPLOAD_LIMIT + 4096))
+    page.locator("input[type=file]").set_input_files(str(big))
+    page.wait_for_function("() => document.querySelector('[data-role=\"error\"]')"
+                           " && document.querySelector('[data-role=\"error\"]').innerText.includes('limit')",
+                           timeout=30000)
+    page.screenshot(path=str(ARTIFACTS / "app-invalid-upload.png"))
+    assert "above the 2 MB limit" in _status(page)
+    assert session.source.sample.label == label and session.result is result
+    assert _differ(before, _panel_pixels(page, "unwarp-ellipsoidal")) == 0.0
+
+
+def test_two_pages_keep_separate_state(page, browser, app_server):
+    first = _session_of(app_server, 0)
+    first_pixels = _panel_pixels(page, "unwarp-ellipsoidal")
+    first_config, first_label = first.result.config, first.source.sample.label
+    other = _open(browser, app_server)
+    try:
+        second = _session_of(app_server, -1)
+        assert second is not first
+        assert second.source.sample.label == app_server.initial.label  # a fresh tab starts fresh
+        status = _status(other)
+        slider = other.locator('[role=slider][aria-valuemin="-60"]')
+        slider.focus()
+        for _ in range(8):
+            slider.press("ArrowLeft")
+        _wait_done(other, previous=status)
+        assert second.result.config.preprocess.yaw_deg != first_config.preprocess.yaw_deg
+        page.wait_for_timeout(500)
+        assert first.result.config == first_config and first.source.sample.label == first_label
+        assert _differ(first_pixels, _panel_pixels(page, "unwarp-ellipsoidal")) == 0.0
+        assert _panel_pixels(other, "unwarp-ellipsoidal").shape != (0,)
+    finally:
+        other.close()
+
+
+def test_3d_view_is_not_blank(page, app_server):
+    _close_notifications(page)
+    page.wait_for_timeout(500)
+    shot = _canvas_shot(page, ARTIFACTS / "app-3d.png")
+    assert shot.shape[0] > 200 and shot.shape[1] > 200
+    grey = shot.mean(2)
+    assert grey.var() > 50.0, f"3D view looks blank (variance {grey.var():.1f})"
+    assert np.mean(np.abs(grey - np.median(grey)) > 20) > 0.02  # a few % of pixels are the mesh
+    page.screenshot(path=str(ARTIFACTS / "app.png"))

@@ -1,0 +1,220 @@
+"""Unit tests of the app's pieces that need no browser: pictures, controls -> config, metrics,
+downloads, the shared cache, the gallery and the ``finger3d app`` command line."""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from app import imaging
+
+
+def _decode(uri: str) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))) as im:
+        return np.asarray(im)
+
+
+def test_colorize_marks_nan_and_returns_range():
+    vals = np.array([[0.0, 1.0], [np.nan, 2.0]], np.float32)
+    rgb, (lo, hi) = imaging.colorize(vals, "viridis", vrange=(0.0, 2.0))
+    assert rgb.shape == (2, 2, 3) and rgb.dtype == np.uint8
+    assert tuple(rgb[1, 0]) == imaging.NAN_RGB
+    assert (lo, hi) == (0.0, 2.0)
+    assert not np.array_equal(rgb[0, 0], rgb[1, 1])  # low and high values get different colours
+
+
+def test_symmetric_range_is_centred_on_zero():
+    lo, hi = imaging.robust_range(np.array([-1.0, 0.5, 3.0, np.nan]), symmetric=True, pct=0.0)
+    assert lo == -hi == -3.0
+
+
+def test_colorbar_widens_image_and_keeps_height():
+    rgb = np.zeros((120, 80, 3), np.uint8)
+    out = imaging.with_colorbar(rgb, "magma", (0.0, 1.5), "mm")
+    assert out.shape[0] == 120 and out.shape[1] > 80 + imaging.BAR_WIDTH
+    assert np.array_equal(out[:, :80], rgb)
+
+
+def test_data_uri_is_lossless_png():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (40, 30, 3), dtype=np.uint8)
+    uri = imaging.data_uri(rgb)
+    assert uri.startswith("data:image/png;base64,")
+    assert np.array_equal(_decode(uri), rgb)  # colour order preserved, nothing lost
+    grey = rgb[..., 0]
+    assert np.array_equal(_decode(imaging.data_uri(grey)), grey)
+
+
+def test_overlays_draw_on_a_copy():
+    rgb = np.full((50, 50, 3), 255, np.uint8)
+    mask = np.zeros((50, 50), bool)
+    mask[10:40, 10:40] = True
+    out = imaging.draw_mask_outline(rgb, mask)
+    assert (out != 255).any() and (rgb == 255).all()
+    out = imaging.draw_circle(rgb, (25.0, 25.0), 10.0)
+    assert (out[25, 35] != 255).any() and (out[25, 25] == 255).all()
+    out = imaging.draw_points(rgb, np.array([[25.0, 25.0]]), np.array([90.0]))
+    assert (out[25, 21] != 255).any()
+
+
+def test_rigid_residual_removes_rotation_and_translation():
+    from app.results import rigid_residual_mm
+
+    yy, xx = np.mgrid[0:40, 0:50].astype(np.float64)
+    a = np.deg2rad(12.0)
+    u = np.cos(a) * xx - np.sin(a) * yy + 7.0
+    v = np.sin(a) * xx + np.cos(a) * yy - 3.0
+    truth = np.stack([xx, yy])
+    truth[:, :2, :2] = np.nan
+    err = rigid_residual_mm(np.stack([u, v]), truth)
+    assert np.isnan(err[0, 0]) and np.nanmax(err) < 1e-6
+    # a stretch of 10 % is not removed: the error grows towards the edges (print px -> mm)
+    err = rigid_residual_mm(np.stack([1.1 * xx, yy]), np.stack([xx, yy]))
+    assert 0.05 < np.nanmax(err) < 0.2
+
+
+def test_rmse_ignores_nan():
+    from app.results import rmse
+
+    assert rmse(np.array([3.0, -4.0, np.nan])) == pytest.approx(np.sqrt(12.5))
+    assert np.isnan(rmse(np.array([np.nan])))
+
+
+def test_controls_build_the_config_and_fire_once():
+    import viser
+
+    from app.controls import Controls
+    from finger3d.config import PipelineConfig
+
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    srv = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    try:
+        calls: list[str] = []
+        c = Controls(srv.gui, PipelineConfig(), calls.append)
+        assert c.config() == PipelineConfig()  # untouched controls = the base config
+        c.yaw.value = 12.0                     # moving yaw turns the estimate off
+        assert c.auto_yaw.value is False and calls == ["yaw"]
+        c.clahe_clip.value = 3.5
+        c.integration.value = "two_path"
+        c.iterations.value = 50
+        cfg = c.config()
+        assert cfg.preprocess.yaw_deg == 12.0 and cfg.preprocess.clahe_clip_limit == 3.5
+        assert cfg.integration.method == "two_path" and cfg.unwarp.nonparametric_iterations == 50
+        assert cfg.preprocess.segmentation_threshold is None
+        c.load(PipelineConfig())               # showing a config fires nothing
+        assert calls == ["yaw", "clahe_clip", "integration", "iterations"]
+        assert c.config() == PipelineConfig()
+        c.show_estimated_yaw(-7.4)
+        assert c.yaw.value == -7.0 and c.config().preprocess.yaw_deg is None
+    finally:
+        srv.stop()
+
+
+@pytest.fixture(scope="module")
+def result():
+    """A finished run on the first bundled sample (raw and ellipsoidal unwarps only)."""
+    from app.client import load_source
+    from app.results import run_job
+    from app.samples import gallery
+    from finger3d.config import PipelineConfig
+
+    samples = gallery()
+    if not samples:
+        pytest.skip("no bundled samples")
+    steps: list[str] = []
+    res = run_job(load_source(samples[0]), PipelineConfig(), None, ("raw", "ellipsoidal"),
+                  lambda _r, step, _f: steps.append(step), lambda: False)
+    assert steps == ["reconstruction", "unwarp raw", "unwarp ellipsoidal"]
+    return res
+
+
+def test_run_job_gives_unwarps_with_figures(result):
+    for method in ("raw", "ellipsoidal"):
+        card = result.unwarps[method]
+        assert card.error is None and card.image.ndim == 2 and card.seconds >= 0
+    assert "preprocess" in result.timings
+
+
+def test_run_job_stops_when_superseded(result):
+    from app.results import run_job
+
+    assert run_job(result.source, result.config, result, ("raw",), lambda *a: None, lambda: True) is None
+
+
+def test_panels_render_every_map(result):
+    from app import panels
+
+    html = panels.maps_html(result)
+    for name in ("input", "preprocessed", "orientation", "period", "gradient-x", "gradient-y", "depth"):
+        assert f'data-panel="{name}"' in html
+    html = panels.unwarps_html(result, ("raw", "ellipsoidal", "rotate"), 2, True, False)
+    assert 'data-panel="unwarp-raw"' in html and "computing" in html  # rotate not computed
+    assert "<table" in panels.timings_html(result)
+
+
+def test_downloads_are_valid_files(result):
+    import trimesh
+
+    from app import downloads
+
+    name, data = downloads.build("ply", result)
+    assert name.endswith(".ply") and len(trimesh.load(io.BytesIO(data), file_type="ply").vertices) > 100
+    name, data = downloads.build("glb", result)
+    assert name.endswith(".glb") and data[:4] == b"glTF"
+    name, data = downloads.build("prints", result)
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        assert {"print_raw.png", "print_ellipsoidal.png"} <= set(zf.namelist())
+    name, data = downloads.build("report", result)
+    rep = json.loads(data)
+    assert set(rep["unwarps"]) == {"raw", "ellipsoidal"} and rep["parameters"]["preprocess"]
+
+
+def test_cache_shares_gallery_results_only(result):
+    import dataclasses
+
+    from app.cache import ResultCache
+
+    cache = ResultCache(size=1)
+    key = ResultCache.key(result, result.config, ("raw",))
+    cache.put(key, result)
+    assert cache.get(key) is result
+    assert ResultCache.key(result.source.sample, result.config, ("raw",)) == key
+    upload = dataclasses.replace(result, source=dataclasses.replace(
+        result.source, sample=dataclasses.replace(result.source.sample, kind="upload")))
+    cache.put(("other",), upload)
+    assert cache.get(("other",)) is None and cache.get(key) is result
+
+
+def test_gallery_lists_real_samples_with_reference():
+    from app.samples import real_samples, sample_for_path
+
+    real = real_samples()
+    assert real and all(s.image.is_file() and s.kind == "real" for s in real)
+    assert all(s.reference is not None and s.reference.is_file() for s in real)
+    assert sample_for_path(real[0].image) == real[0]
+    assert sample_for_path("/tmp/x.png").kind == "file"
+
+
+def test_app_command_line():
+    from finger3d.cli import build_parser
+
+    args = build_parser().parse_args(["app", "--port", "9001", "photo.png"])
+    assert (args.host, args.port, args.image) == ("127.0.0.1", 9001, "photo.png")
+    assert build_parser().parse_args(["app"]).image is None
+
+
+def test_app_command_rejects_a_missing_image(capsys):
+    from finger3d.cli import main
+
+    assert main(["app", "/nonexistent/finger.png"]) == 3
+    assert "no such file" in capsys.readouterr().err
