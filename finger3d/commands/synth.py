@@ -1,0 +1,101 @@
+"""`finger3d synth`: write a synthetic contactless fingerprint dataset with exact ground truth.
+
+    finger3d synth --fingers 100 --captures 2 --views front,left,right --contact 1 \\
+        --seed 0 --out data/synth --workers 2
+
+Deterministic: finger i is made from a seed derived from (--seed, i) alone, so the bytes do not
+depend on --workers. Resumable: finished fingers (all files + a done marker) are skipped on a
+re-run; every file is written atomically, so an interrupt never leaves a partial file.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+
+HELP = "generate synthetic contactless fingerprints (+ contact and master prints) with ground truth"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fingers", type=int, default=10, help="number of fingers (default 10)")
+    parser.add_argument("--captures", type=int, default=2, help="captures per finger (default 2)")
+    parser.add_argument("--views", default="front,left,right",
+                        help="comma-separated views among front,left,right (default all three)")
+    parser.add_argument("--contact", type=int, default=1, help="contact impressions per finger")
+    parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    parser.add_argument("--start", type=int, default=0, help="index of the first finger")
+    parser.add_argument("--tip-direction", default="up", choices=["up", "left", "down", "right"],
+                        help="where the fingertip points in the photos (default up)")
+    parser.add_argument("--compress", default="1", choices=[str(i) for i in range(10)] + ["lzma"],
+                        metavar="{0-9,lzma}",
+                        help="zlib level of the truth files (default 1: fast), or lzma (smallest)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _init_worker() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _make_one(index: int, seed: int, views: tuple[str, ...], captures: int, contact: int,
+              tip: str, out: str, compress: str) -> list[dict]:
+    from ..synth.dataset import SynthConfig, finger_seed, generate_finger, write_finger
+
+    cfg = replace(SynthConfig(), tip_direction=tip)
+    sample = generate_finger(finger_seed(seed, index), views=views, captures=captures,
+                             contact=contact, config=cfg, finger=index)
+    return write_finger(sample, out, compresslevel=compress if compress == "lzma" else int(compress))
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..errors import ConfigError
+    from ..io import check_writable_dir
+    from ..synth.dataset import VIEW_ROLLS_DEG, finished_rows, write_manifest
+
+    views = tuple(v.strip() for v in args.views.split(",") if v.strip())
+    bad = [v for v in views if v not in VIEW_ROLLS_DEG]
+    if bad or not views:
+        raise ConfigError(f"--views: unknown view(s) {bad}; use front,left,right")
+    for name in ("fingers", "captures", "contact", "start"):
+        if getattr(args, name) < 0:
+            raise ConfigError(f"--{name} must be >= 0")
+    if args.workers < 1:
+        raise ConfigError("--workers must be >= 1")
+    out = check_writable_dir(args.out)
+    indices = range(args.start, args.start + args.fingers)
+    rows: list[dict] = []
+    todo = []
+    for i in indices:
+        done = finished_rows(out, i)
+        if done is None:
+            todo.append(i)
+        else:
+            rows.extend(done)
+    job = (args.seed, views, args.captures, args.contact, args.tip_direction, str(out), args.compress)
+    bar = tqdm(total=len(indices), initial=len(indices) - len(todo), unit="finger",
+               disable=args.no_progress, file=sys.stderr, desc="synth")
+    try:
+        if args.workers == 1:
+            _init_worker()
+            for i in todo:
+                rows.extend(_make_one(i, *job))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=args.workers, initializer=_init_worker) as pool:
+                futures = [pool.submit(_make_one, i, *job) for i in todo]
+                for fut in as_completed(futures):
+                    rows.extend(fut.result())
+                    bar.update()
+    finally:
+        bar.close()
+        if rows:
+            write_manifest(out, rows)
+    print(f"{len(indices)} fingers, {len(rows)} images in {os.fspath(out)} (manifest.csv)")
+    return 0

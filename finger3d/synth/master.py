@@ -1,0 +1,280 @@
+"""SFinGe-style master fingerprint: the flat, rolled-equivalent ridge texture at 500 ppi.
+
+Three steps, as in Cappelli's SFinGe:
+
+1. an orientation field from the zero-pole model (Sherlock & Monro) with cores and deltas placed
+   for the pattern class (arch, tented arch, left / right loop, whorl);
+2. a smoothly varying ridge-period map whose mean is drawn per finger (0.42-0.55 mm);
+3. ridges grown from sparse noise by iterated, locally tuned Gabor filtering, so that ridge
+   endings and bifurcations appear where the flow forces them.
+
+The Gabor step is vectorised: a bank of filters over quantised orientations and periods is
+applied tile by tile (only the filters a tile needs) and blended per pixel, using separable
+complex Gabor kernels with an isotropic envelope (``cv2.sepFilter2D``).
+
+Frames: master-print pixels at ``PRINT_PPI`` (500 ppi), (row, col), x = col, y = row, origin top
+left. ``centre_xy`` is the pixel of the pad centre, i.e. the arc-length origin (u, v) = (0, 0) mm
+of the finger surface (see ``shape.py``); the fingertip is at the top.
+Orientation: ridge direction in degrees [0, 180), counter-clockwise on screen from +x.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..units import PRINT_PIXEL_MM
+from .fields import as_rng, smooth_noise
+
+PATTERNS = ("arch", "tented_arch", "left_loop", "right_loop", "whorl")
+#: rough frequencies of the classes in real populations (Henry classes)
+PATTERN_PROBABILITIES = (0.05, 0.05, 0.33, 0.30, 0.27)
+
+
+@dataclass
+class MasterPrint:
+    """A flat ridge texture with its exact orientation and period maps (all at 500 ppi).
+
+    ``image``: float32 [0, 1], ridges dark (0), valleys bright (1), grey 0.5-ish outside the
+    ridge area. ``ridge``: float32 [0, 1] ridge height (1 on ridge crests) used for rendering.
+    ``orientation_deg``: ridge direction [0, 180) CCW on screen from +x. ``period_px``: local
+    ridge period in master pixels. ``mask``: bool, the fingerprint area (rolled nail to nail).
+    ``centre_xy``: pixel (x, y) of the pad centre (u = v = 0 mm). ``singularities``: list of
+    (kind, x, y) in master pixels. ``mean_period_mm``: the per-finger mean period drawn.
+    """
+
+    image: np.ndarray
+    ridge: np.ndarray
+    orientation_deg: np.ndarray
+    period_px: np.ndarray
+    mask: np.ndarray
+    centre_xy: tuple[float, float]
+    pattern: str
+    mean_period_mm: float
+    singularities: list[tuple[str, float, float]] = field(default_factory=list)
+    ppi: float = 500.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.image.shape  # type: ignore[return-value]
+
+
+# ----------------------------------------------------------------------------- orientation
+
+def _singularities_mm(pattern: str, rng: np.random.Generator) -> tuple[list, list]:
+    """Cores and deltas (x, y_up) in mm relative to the pad centre for a pattern class."""
+    j = lambda s: float(rng.normal(0.0, s))  # noqa: E731 - tiny jitter helper
+    if pattern == "arch":
+        return [], []
+    if pattern == "tented_arch":
+        x = j(0.8)
+        return [(x, 1.0 + j(0.7))], [(x + j(0.4), -2.5 + j(0.6))]
+    if pattern in ("left_loop", "right_loop"):
+        side = 1.0 if pattern == "left_loop" else -1.0
+        core = (side * (0.5 + abs(j(1.0))), 1.5 + j(1.0))
+        delta = (-side * (5.5 + abs(j(1.2))), -4.0 + j(1.2))
+        return [core], [delta]
+    # whorl: two cores close together, deltas low on both sides
+    c1 = (j(0.8), 2.0 + j(0.6))
+    c2 = (c1[0] + j(0.6), c1[1] - 1.5 - abs(j(0.8)))
+    d1 = (-6.5 + j(1.0), -4.5 + j(1.0))
+    d2 = (6.5 + j(1.0), -4.5 + j(1.0))
+    return [c1, c2], [d1, d2]
+
+
+def orientation_field(shape: tuple[int, int], centre_xy: tuple[float, float], pattern: str,
+                      cores_mm: list, deltas_mm: list, rng: np.random.Generator,
+                      pixel_mm: float = PRINT_PIXEL_MM) -> np.ndarray:
+    """Ridge orientation (radians, [0, pi), CCW on screen from +x) of the zero-pole model.
+
+    theta(z) = theta0 + 1/2 [sum_cores arg(z - c) - sum_deltas arg(z - d)], with z = x + i y_up
+    in mm. Arches use a smooth "bump" flow instead (no singular points). A smooth random term of
+    a few degrees keeps fields from looking like textbook drawings.
+    """
+    h, w = shape
+    xs = (np.arange(w, dtype=np.float64) - centre_xy[0]) * pixel_mm
+    ys = (centre_xy[1] - np.arange(h, dtype=np.float64)) * pixel_mm  # y up
+    x, y = np.meshgrid(xs, ys)
+    if pattern == "arch":
+        # ridges follow y = c + A(c) exp(-x^2 / s^2), A growing toward the tip
+        s = 6.0 + rng.uniform(-1.0, 2.0)
+        amp = 0.35 + 0.05 * np.clip(y + 4.0, 0.0, None)
+        slope = -2.0 * amp * x / s**2 * np.exp(-(x / s) ** 2) * 4.0
+        theta = np.arctan(slope)
+    else:
+        z = x + 1j * y
+        theta = np.zeros(shape, np.float64)
+        for cx, cy in cores_mm:
+            theta += 0.5 * np.angle(z - (cx + 1j * cy))
+        for dx, dy in deltas_mm:
+            theta -= 0.5 * np.angle(z - (dx + 1j * dy))
+        if pattern in ("left_loop", "right_loop", "tented_arch"):
+            # orient so that far-field ridges are horizontal
+            theta -= 0.5 * (np.angle(-1e3j - (cores_mm[0][0] + 1j * cores_mm[0][1]))
+                            - np.angle(-1e3j - (deltas_mm[0][0] + 1j * deltas_mm[0][1])))
+    theta += np.deg2rad(4.0) * smooth_noise(rng, shape, 120.0)
+    return np.mod(theta, np.pi)
+
+
+# ---------------------------------------------------------------------------------- period
+
+def period_field(shape: tuple[int, int], centre_xy: tuple[float, float], mean_period_mm: float,
+                 rng: np.random.Generator, pixel_mm: float = PRINT_PIXEL_MM) -> np.ndarray:
+    """Ridge period map in master pixels: smooth, mean ``mean_period_mm``, +-~10% variation.
+
+    Ridges are a little denser toward the tip and sparser toward the first crease, plus a
+    smooth random term with a correlation length of ~6 mm.
+    """
+    h, w = shape
+    y_up = (centre_xy[1] - np.arange(h, dtype=np.float32))[:, None] * pixel_mm
+    trend = 1.0 - 0.006 * np.clip(y_up, -15.0, 15.0)
+    rel = trend * (1.0 + 0.05 * smooth_noise(rng, shape, 6.0 / pixel_mm))
+    rel = np.clip(rel, 0.82, 1.18)
+    rel = rel / rel.mean()
+    return (mean_period_mm / pixel_mm * rel).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------ Gabor growth
+
+@dataclass(frozen=True)
+class GaborGrowth:
+    """Parameters of the iterated Gabor filtering (SFinGe step 3)."""
+
+    n_orientations: int = 16          # orientation bins over [0, pi)
+    n_periods: int = 3                # period bins over the map's range
+    sigma_per_period: float = 0.5     # isotropic envelope sigma / period
+    coarse_iterations: int = 6        # iterations at half resolution
+    fine_iterations: int = 2          # iterations at full resolution
+    seed_density: float = 0.004       # fraction of pixels that start as random spikes
+    tile_px: int = 96                 # tile size of the filter bank application (full res)
+
+
+def _gabor_1d(sigma: float, k: float, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(-radius, radius + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (t / sigma) ** 2)
+    return (g * np.cos(k * t)).astype(np.float32), (g * np.sin(k * t)).astype(np.float32)
+
+
+def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
+                      params: GaborGrowth, tile: int) -> np.ndarray:
+    """Filter ``img`` with a Gabor tuned per pixel to ``theta`` (rad) and ``period`` (px).
+
+    Orientation is interpolated linearly between the two nearest of ``n_orientations`` bins,
+    the period rounded to the nearest of ``n_periods`` bins. Each tile runs only the filters
+    its pixels use.
+    """
+    h, w = img.shape
+    no, nt = params.n_orientations, params.n_periods
+    pos = np.mod(theta, np.pi) / (np.pi / no)
+    i0 = np.floor(pos).astype(np.int32) % no
+    frac = (pos - np.floor(pos)).astype(np.float32)
+    i1 = (i0 + 1) % no
+    tmin, tmax = float(period.min()), float(period.max())
+    periods = np.linspace(tmin, tmax, nt) if tmax - tmin > 1e-3 else np.full(nt, tmin)
+    jbin = np.clip(np.rint((period - tmin) / max(tmax - tmin, 1e-6) * (nt - 1)), 0, nt - 1
+                   ).astype(np.int32)
+    radius = int(np.ceil(3.0 * params.sigma_per_period * tmax))
+    kernels = {}
+    out = np.zeros_like(img)
+    padded = cv2.copyMakeBorder(img, radius, radius, radius, radius, cv2.BORDER_REFLECT)
+    for ty in range(0, h, tile):          # loop over tiles (tens), not pixels
+        for tx in range(0, w, tile):
+            sl = (slice(ty, min(ty + tile, h)), slice(tx, min(tx + tile, w)))
+            a0, a1, fr, jb = i0[sl], i1[sl], frac[sl], jbin[sl]
+            codes = np.unique(np.concatenate([(a0 * nt + jb).ravel(), (a1 * nt + jb).ravel()]))
+            roi = padded[sl[0].start:sl[0].stop + 2 * radius, sl[1].start:sl[1].stop + 2 * radius]
+            acc = np.zeros(a0.shape, np.float32)
+            for code in codes:           # a few filters per tile
+                oi, pj = divmod(int(code), nt)
+                wgt = np.where(a0 == oi, 1.0 - fr, 0.0) + np.where(a1 == oi, fr, 0.0)
+                wgt = wgt * (jb == pj)
+                if not np.any(wgt):
+                    continue
+                key = (oi, pj)
+                if key not in kernels:
+                    ang = oi * np.pi / no
+                    k = 2.0 * np.pi / periods[pj]
+                    sig = params.sigma_per_period * periods[pj]
+                    # ridge normal in array coordinates (y down): (sin a, cos a)
+                    kernels[key] = (_gabor_1d(sig, k * np.sin(ang), radius),
+                                    _gabor_1d(sig, k * np.cos(ang), radius))
+                (cx, sx), (cy, sy) = kernels[key]
+                r = (cv2.sepFilter2D(roi, cv2.CV_32F, cx, cy, borderType=cv2.BORDER_REFLECT)
+                     - cv2.sepFilter2D(roi, cv2.CV_32F, sx, sy, borderType=cv2.BORDER_REFLECT))
+                acc += wgt * r[radius:-radius, radius:-radius]
+            out[sl] = acc
+    return out
+
+
+def grow_ridges(theta: np.ndarray, period_px: np.ndarray, rng: np.random.Generator,
+                params: GaborGrowth = GaborGrowth()) -> np.ndarray:
+    """Grow a ridge pattern in [-1, 1] (+1 = ridge crest) by iterated Gabor filtering.
+
+    Starts from sparse random spikes at half resolution, iterates with a saturating
+    normalisation, then refines at full resolution.
+    """
+    h, w = theta.shape
+    hh, wh = (h + 1) // 2, (w + 1) // 2
+    c2, s2 = np.cos(2 * theta).astype(np.float32), np.sin(2 * theta).astype(np.float32)
+    c2h = cv2.resize(c2, (wh, hh), interpolation=cv2.INTER_AREA)
+    s2h = cv2.resize(s2, (wh, hh), interpolation=cv2.INTER_AREA)
+    theta_h = 0.5 * np.arctan2(s2h, c2h)
+    period_h = cv2.resize(period_px, (wh, hh), interpolation=cv2.INTER_AREA) / 2.0
+    img = np.zeros((hh, wh), np.float32)
+    n_seed = max(1, int(params.seed_density * hh * wh))
+    img[rng.integers(0, hh, n_seed), rng.integers(0, wh, n_seed)] = rng.choice([-1.0, 1.0], n_seed)
+    for _ in range(params.coarse_iterations):
+        r = gabor_bank_filter(img, theta_h, period_h, params, params.tile_px // 2)
+        img = np.tanh(2.5 * r / (np.std(r) + 1e-9)).astype(np.float32)
+    img = cv2.resize(img, (w, h), interpolation=cv2.INTER_CUBIC)
+    for _ in range(params.fine_iterations):
+        r = gabor_bank_filter(img, theta, period_px, params, params.tile_px)
+        img = np.tanh(2.5 * r / (np.std(r) + 1e-9)).astype(np.float32)
+    return img
+
+
+# ----------------------------------------------------------------------------------- master
+
+def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
+                          centre_xy: tuple[float, float] | None = None,
+                          mask: np.ndarray | None = None, pattern: str | None = None,
+                          mean_period_mm: float | None = None,
+                          growth: GaborGrowth = GaborGrowth()) -> MasterPrint:
+    """Generate a master fingerprint (500 ppi).
+
+    ``shape``: (rows, cols) of the print. ``centre_xy``: pad-centre pixel (default: the middle,
+    slightly below). ``mask``: fingerprint area (default: an ellipse filling the frame).
+    ``pattern``: one of ``PATTERNS`` (default: drawn with realistic frequencies).
+    ``mean_period_mm``: default drawn uniformly in [0.42, 0.55] mm.
+    """
+    rng = as_rng(rng_or_seed)
+    h, w = shape
+    if centre_xy is None:
+        centre_xy = (w / 2.0, h * 0.55)
+    if pattern is None:
+        pattern = PATTERNS[int(rng.choice(len(PATTERNS), p=PATTERN_PROBABILITIES))]
+    if pattern not in PATTERNS:
+        raise ValueError(f"unknown pattern {pattern!r}; expected one of {PATTERNS}")
+    if mean_period_mm is None:
+        mean_period_mm = float(rng.uniform(0.42, 0.55))
+    cores, deltas = _singularities_mm(pattern, rng)
+    theta = orientation_field(shape, centre_xy, pattern, cores, deltas, rng)
+    period = period_field(shape, centre_xy, mean_period_mm, rng)
+    ridge_pm = grow_ridges(theta, period, rng, growth)
+    if mask is None:
+        yy, xx = np.mgrid[0:h, 0:w]
+        mask = ((xx - w / 2) / (0.48 * w)) ** 2 + ((yy - h / 2) / (0.48 * h)) ** 2 <= 1.0
+    ridge = 0.5 + 0.5 * ridge_pm
+    # fade the ridge contrast to zero over ~1 mm outside the fingerprint area
+    dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5)
+    fade = np.clip(1.0 - dist / (1.0 / PRINT_PIXEL_MM), 0.0, 1.0).astype(np.float32)
+    ridge = (0.5 + (ridge - 0.5) * fade).astype(np.float32)
+    sing = [("core", centre_xy[0] + cx / PRINT_PIXEL_MM, centre_xy[1] - cy / PRINT_PIXEL_MM)
+            for cx, cy in cores]
+    sing += [("delta", centre_xy[0] + dx / PRINT_PIXEL_MM, centre_xy[1] - dy / PRINT_PIXEL_MM)
+             for dx, dy in deltas]
+    return MasterPrint(image=(1.0 - ridge).astype(np.float32), ridge=ridge,
+                       orientation_deg=np.rad2deg(theta).astype(np.float32) % 180.0,
+                       period_px=period, mask=mask.astype(bool), centre_xy=tuple(map(float, centre_xy)),
+                       pattern=pattern, mean_period_mm=float(mean_period_mm), singularities=sing)

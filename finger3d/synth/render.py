@@ -1,0 +1,402 @@
+"""Ray-cast rendering of a textured finger with exact per-pixel ground truth.
+
+Every pixel's ray is intersected with the finger surface (``FingerShape.implicit``): a coarse
+march with bisection on a sub-sampled grid, then, at full resolution, a secant refinement started
+from the interpolated coarse depth (a bracketed march near the silhouette). The hit gives the
+surface parameters (p, phi), hence the normal, the exact depth gradient, the arc-length texture
+coordinates and, through the Jacobian of the pixel -> master-print map, the ridge orientation and
+period as they appear in the image.
+
+Shading: skin albedo modulated by the master ridge height (both polarities), Lambertian and
+Blinn-Phong specular terms from point lights around the lens, a dark or cluttered background,
+depth-dependent defocus, vignetting and shot + read noise, then 8-bit quantisation.
+Frames and units: see ``camera.py`` (camera frame) and ``truth.py`` (maps).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..units import PRINT_PIXEL_MM
+from .camera import Camera, Pose
+from .fields import as_rng, bilinear, blur_stack_sample, smooth_noise
+from .master import MasterPrint
+from .shape import ArcLengthTables, FingerShape
+from .truth import GroundTruth
+
+AA_SIGMAS = np.array([0.0, 0.7, 1.4, 2.8, 5.6])         # master px, texture anti-aliasing
+DEFOCUS_SIGMAS = np.array([0.0, 0.6, 1.2, 2.0, 3.2])    # image px
+
+
+@dataclass(frozen=True)
+class Imaging:
+    """Lighting, optics and sensor of one capture (drawn by ``random_imaging``)."""
+
+    polarity: str                    # "dark": ridges darker than valleys; "bright": brighter
+    skin_albedo: float
+    ridge_contrast: float            # relative albedo modulation by the ridge height
+    ambient: float
+    diffuse: float
+    specular: float
+    shininess: float
+    lights_mm: tuple[tuple[float, float, float], ...]   # positions in the camera frame
+    background: str                  # "dark" | "cluttered"
+    background_level: float
+    focus_offset_mm: float           # focus plane depth minus pad depth
+    defocus_px_per_mm: float         # blur sigma growth with |depth - focus|
+    optics_sigma_px: float
+    vignetting: float                # relative fall-off at the image corner
+    read_noise: float
+    shot_noise: float                # variance per unit intensity
+    exposure: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def random_imaging(rng_or_seed) -> Imaging:
+    """Draw lighting, optics and sensor parameters of one capture."""
+    rng = as_rng(rng_or_seed)
+    n_lights = int(rng.integers(1, 4))
+    ang0 = rng.uniform(0, 2 * np.pi)
+    lights = tuple((float(r * np.cos(a)), float(r * np.sin(a)), float(rng.uniform(-5, 5)))
+                   for a, r in zip(ang0 + np.arange(n_lights) * 2 * np.pi / n_lights,
+                                   rng.uniform(15, 45, n_lights)))
+    return Imaging(polarity=str(rng.choice(["dark", "bright"])),
+                   skin_albedo=float(rng.uniform(0.55, 0.85)),
+                   ridge_contrast=float(rng.uniform(0.25, 0.55)),
+                   ambient=float(rng.uniform(0.08, 0.2)), diffuse=float(rng.uniform(0.7, 0.95)),
+                   specular=float(rng.uniform(0.03, 0.15)), shininess=float(rng.uniform(8, 40)),
+                   lights_mm=lights, background=str(rng.choice(["dark", "cluttered"])),
+                   background_level=float(rng.uniform(0.02, 0.12)),
+                   focus_offset_mm=float(rng.normal(0.0, 1.0)),
+                   defocus_px_per_mm=float(rng.uniform(0.12, 0.3)),
+                   optics_sigma_px=float(rng.uniform(0.3, 0.7)),
+                   vignetting=float(rng.uniform(0.05, 0.3)),
+                   read_noise=float(rng.uniform(0.004, 0.015)),
+                   shot_noise=float(rng.uniform(0.0005, 0.003)),
+                   exposure=float(rng.uniform(0.85, 1.15)))
+
+
+# ------------------------------------------------------------------------------ ray casting
+
+@dataclass
+class RayHits:
+    """Ray-surface intersections at full resolution (arrays over the hit pixels only)."""
+
+    mask: np.ndarray        # (H, W) bool
+    depth: np.ndarray       # (n,) Z in mm (camera frame)
+    p: np.ndarray           # (n,) surface parameters
+    phi: np.ndarray
+    rays: np.ndarray        # (3, n) camera-frame rays with unit Z
+
+
+def _secant(g, t0: np.ndarray, t1: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised secant iterations on g(t, idx) = 0; returns (t, |g(t)|) (one extra eval)."""
+    idx = np.arange(t0.size)
+    g0, g1 = g(t0, idx), g(t1, idx)
+    for _ in range(iters):
+        den = g1 - g0
+        safe = np.abs(den) > 1e-300
+        t2 = np.where(safe, t1 - g1 * (t1 - t0) / np.where(safe, den, 1.0), t1)
+        t0, g0 = t1, g1
+        t1 = t2
+        g1 = g(t1, idx)
+    return t1, np.abs(g1)
+
+
+def _bracket_march(g, lo: np.ndarray, hi: np.ndarray, step: float, refine: int = 6
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """First crossing of g from + to - along [lo, hi] per ray; returns (t, hit).
+
+    A march with ``step`` finds the bracket; bisection then secant steps refine it.
+    """
+    n_steps = int(np.ceil(np.max(hi - lo) / step)) + 1
+    ts = lo[:, None] + step * np.arange(n_steps)[None, :]
+    idx = np.broadcast_to(np.arange(lo.size)[:, None], ts.shape)
+    inside = g(ts, idx) < 0
+    hit = inside.any(axis=1) & ~inside[:, 0]
+    k = np.argmax(inside, axis=1)
+    a = lo + step * np.maximum(k - 1, 0)
+    b = lo + step * k
+    ids = np.arange(lo.size)
+    for _ in range(refine):
+        m = 0.5 * (a + b)
+        neg = g(m, ids) < 0
+        b = np.where(neg, m, b)
+        a = np.where(neg, a, m)
+    t, _ = _secant(g, a, b, 3)
+    t = np.where((t >= a - step) & (t <= b + step), t, 0.5 * (a + b))
+    return t, hit
+
+
+def _t_range(shape: FingerShape, pose: Pose) -> tuple[float, float]:
+    """Depth range (mm) of the finger's bounding box in the camera frame."""
+    a_max, b_max = shape.axes(np.array(shape.p_min))
+    r = 1.1 * max(float(a_max), shape.half_width)
+    d = 1.1 * max(float(b_max), shape.half_depth)
+    corners = np.array(np.meshgrid([-r, r], [shape.p_min, 1.1 * shape.cap_length], [-d, d])
+                       ).reshape(3, -1)
+    z = pose.to_camera(corners)[2]
+    return max(float(z.min()) - 1.0, 1.0), float(z.max()) + 1.0
+
+
+def _nearest_fill(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    _, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    return values[ri, ci]
+
+
+def ray_cast(shape: FingerShape, camera: Camera, pose: Pose, coarse: int = 8) -> RayHits:
+    """Intersect every pixel's ray with the finger surface (first hit from the camera).
+
+    Three levels: a march + bisection on a grid sub-sampled by ``coarse``, then the grid
+    sub-sampled by 2 and the full grid, each refined by secant steps from the interpolated depth
+    of the level above; pixels near the silhouette of the level above are marched again over a
+    short depth window. Every pixel's hit is solved on its own ray (|G| < 1e-9).
+    """
+    h, w = camera.height, camera.width
+    rot = pose.rotation
+    origin = pose.to_finger(np.zeros(3))
+    t_lo, t_hi = _t_range(shape, pose)
+
+    def make_g(rays_c: np.ndarray):
+        d = rot.T @ rays_c  # (3, n) finger-frame directions per unit depth
+
+        def g(t, idx):
+            pts = origin.reshape((3,) + (1,) * np.ndim(t)) + d[:, idx] * t
+            val, p, _ = shape.implicit(pts)
+            return np.where(p < shape.p_min, 1.0, val)
+        return g
+
+    def grid(step: int):
+        nh, nw = -(-h // step), -(-w // step)
+        xs = step * np.arange(nw) + (step - 1) / 2.0
+        ys = step * np.arange(nh) + (step - 1) / 2.0
+        return nh, nw, xs, ys
+
+    # level 0: march on the coarse grid
+    hc, wc, xc, yc = grid(coarse)
+    xg, yg = np.meshgrid(xc, yc)
+    rays_c = camera.rays(xg.ravel(), yg.ravel())
+    n = rays_c.shape[1]
+    t_c, hit_c = _bracket_march(make_g(rays_c), np.full(n, t_lo), np.full(n, t_hi), 0.4)
+    hit = hit_c.reshape(hc, wc)
+    t_map = np.where(hit, t_c.reshape(hc, wc), np.nan)
+    if not hit.any():
+        empty = np.zeros((h, w), bool)
+        return RayHits(empty, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((3, 0)))
+
+    step = coarse
+    for new_step, window, march_step, iters in ((2, 3.0, 0.1, 4), (1, 0.8, 0.04, 2)):
+        factor = step // new_step
+        nh, nw, xs, ys = grid(new_step)
+        t_fill = _nearest_fill(t_map, hit).astype(np.float64)
+        # bilinear upsampling on the level's pixel centres
+        src_x = (xs - (step - 1) / 2.0) / step
+        src_y = (ys - (step - 1) / 2.0) / step
+        t_up = bilinear(t_fill, src_y[:, None] + 0 * src_x[None, :], src_x[None, :] + 0 * src_y[:, None])
+        inner = ndimage.binary_erosion(hit, np.ones((3, 3)), border_value=0)
+        near = ndimage.binary_dilation(hit, np.ones((3, 3))) & ~inner
+        up = lambda m: np.repeat(np.repeat(m, factor, 0), factor, 1)[:nh, :nw]  # noqa: E731
+        inner_u, near_u = up(inner), up(near)
+        yy, xx = np.nonzero(inner_u | near_u)
+        rays = camera.rays(xs[xx], ys[yy])
+        t0 = t_up[yy, xx]
+        t_new = np.full(t0.shape, np.nan)
+        ok = np.zeros(t0.shape, bool)
+        sel = np.nonzero(inner_u[yy, xx])[0]
+        if sel.size:
+            ts, res = _secant(make_g(rays[:, sel]), t0[sel], t0[sel] + 0.01, iters)
+            good = (res < 1e-9) & (np.abs(ts - t0[sel]) < window)
+            t_new[sel[good]] = ts[good]
+            ok[sel[good]] = True
+        rest = np.nonzero(~ok)[0]
+        if rest.size:
+            tr, hr = _bracket_march(make_g(rays[:, rest]), t0[rest] - window, t0[rest] + window,
+                                    march_step)
+            t_new[rest[hr]] = tr[hr]
+            ok[rest[hr]] = True
+        hit = np.zeros((nh, nw), bool)
+        hit[yy[ok], xx[ok]] = True
+        t_map = np.full((nh, nw), np.nan)
+        t_map[yy[ok], xx[ok]] = t_new[ok]
+        step = new_step
+
+    yy, xx = np.nonzero(hit)
+    t = t_map[yy, xx]
+    rays = camera.rays(xx.astype(np.float64), yy.astype(np.float64))
+    pts = origin[:, None] + (rot.T @ rays) * t
+    _, p, phi = shape.implicit(pts)
+    return RayHits(mask=hit, depth=t, p=p, phi=phi, rays=rays)
+
+
+# --------------------------------------------------------------------------------- geometry
+
+def _direction_maps(jac: np.ndarray, orient_deg: np.ndarray, period_px: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Image-frame ridge orientation (deg) and period (px) from master-print ones.
+
+    ``jac`` (2, 2, n) = d(u, v)/d(x, y) (master px per image px). The ridge wave vector
+    k_m = 2 pi / T (sin th, cos th) in master array coordinates maps to k = J^T k_m.
+    """
+    th = np.deg2rad(orient_deg)
+    km = (2 * np.pi / period_px) * np.array([np.sin(th), np.cos(th)])
+    kx = jac[0, 0] * km[0] + jac[1, 0] * km[1]
+    ky = jac[0, 1] * km[0] + jac[1, 1] * km[1]
+    period = 2 * np.pi / np.hypot(kx, ky)
+    orient = np.mod(np.rad2deg(np.arctan2(-kx, -ky)), 180.0)
+    return orient, period
+
+
+def sample_master_direction(master: MasterPrint, u_px: np.ndarray, v_px: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Master orientation (deg) and period (px) at fractional master pixels (bilinear)."""
+    th = np.deg2rad(master.orientation_deg.astype(np.float64))
+    dbl = np.stack([np.cos(2 * th), np.sin(2 * th)])
+    c2, s2 = bilinear(dbl, v_px, u_px)
+    orient = np.mod(np.rad2deg(0.5 * np.arctan2(s2, c2)), 180.0)
+    return orient, bilinear(master.period_px, v_px, u_px)
+
+
+@dataclass
+class MasterTexture:
+    """Master print prepared for rendering: ridge height blurred at the AA levels."""
+
+    master: MasterPrint
+    levels: list[np.ndarray]
+
+    @classmethod
+    def from_master(cls, master: MasterPrint) -> "MasterTexture":
+        levels = [master.ridge if s == 0 else cv2.GaussianBlur(master.ridge, (0, 0), float(s))
+                  for s in AA_SIGMAS]
+        return cls(master, levels)
+
+
+# -------------------------------------------------------------------------------- rendering
+
+def _background(rng: np.random.Generator, imaging: Imaging, shape: tuple[int, int]) -> np.ndarray:
+    h, w = shape
+    base = imaging.background_level * (1.0 + 0.4 * smooth_noise(rng, shape, 150.0))
+    if imaging.background == "cluttered":
+        clutter = np.zeros(shape, np.float32)
+        for _ in range(int(rng.integers(3, 9))):   # a few objects, not pixels
+            cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+            ax, ay = rng.uniform(10, 120, 2)
+            cv2.ellipse(clutter, (int(cx), int(cy)), (int(ax), int(ay)), float(rng.uniform(0, 180)),
+                        0, 360, float(rng.uniform(0.03, 0.15)), -1)
+        for _ in range(int(rng.integers(1, 5))):
+            p0 = tuple(int(v) for v in rng.uniform(0, max(h, w), 2))
+            p1 = tuple(int(v) for v in rng.uniform(0, max(h, w), 2))
+            cv2.line(clutter, p0, p1, float(rng.uniform(0.03, 0.12)), int(rng.integers(2, 12)))
+        base = base + cv2.GaussianBlur(clutter, (0, 0), 4.0)
+        base = base + 0.02 * smooth_noise(rng, shape, 6.0)
+    return np.clip(base, 0.0, 0.35).astype(np.float32)
+
+
+def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterTexture,
+                   camera: Camera, pose: Pose, imaging: Imaging, rng_or_seed,
+                   meta: dict | None = None) -> tuple[np.ndarray, GroundTruth]:
+    """Render one contactless photo (uint8 H x W) and its ground truth (see ``truth.py``)."""
+    rng = as_rng(rng_or_seed)
+    master = texture.master
+    h, w = camera.height, camera.width
+    hits = ray_cast(shape, camera, pose)
+    m = hits.mask
+    rot = pose.rotation
+    f = camera.focal_px
+    z = hits.depth
+    pts_c = hits.rays * z                                   # (3, n) camera frame, mm
+    sp, sf = shape.tangents(hits.p, hits.phi)
+    sp_c, sf_c = rot @ sp, rot @ sf
+    normal = np.cross(sp_c, sf_c, axis=0)
+    normal /= np.linalg.norm(normal, axis=0, keepdims=True)
+    normal *= np.where(np.sum(normal * hits.rays, axis=0) > 0, -1.0, 1.0)  # face the camera
+    n_dot_r = np.sum(normal * hits.rays, axis=0)
+    gx = -z * normal[0] / (f * n_dot_r)
+    gy = -z * normal[1] / (f * n_dot_r)
+
+    # texture coordinates and the pixel -> master Jacobian
+    u_mm, v_mm = tables.uv(hits.p, hits.phi)
+    cxm, cym = master.centre_xy
+    u_px = cxm - u_mm / PRINT_PIXEL_MM
+    v_px = cym - v_mm / PRINT_PIXEL_MM
+    jpix = np.empty((2, 2, z.size))                        # d(x, y)/d(p, phi)
+    for j, tang in enumerate((sp_c, sf_c)):
+        jpix[0, j] = f / z * (tang[0] - pts_c[0] / z * tang[2])
+        jpix[1, j] = f / z * (tang[1] - pts_c[1] / z * tang[2])
+    det = jpix[0, 0] * jpix[1, 1] - jpix[0, 1] * jpix[1, 0]
+    det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+    inv = np.array([[jpix[1, 1], -jpix[0, 1]], [-jpix[1, 0], jpix[0, 0]]]) / det
+    juv = -tables.jacobian(hits.p, hits.phi) / PRINT_PIXEL_MM  # d(u_px, v_px)/d(p, phi)
+    jac = np.einsum("ikn,kjn->ijn", juv, inv)               # d(u_px, v_px)/d(x, y)
+    orient_m, period_m = sample_master_direction(master, u_px, v_px)
+    orient, period = _direction_maps(jac, orient_m, period_m)
+
+    # shading
+    footprint = np.sqrt(np.maximum(np.sum(jac ** 2, axis=(0, 1)), 1e-12) / 2.0) * 1.2
+    aa = 0.35 * np.sqrt(np.maximum(footprint ** 2 - 1.0, 0.0))
+    ridge = blur_stack_sample(texture.levels, AA_SIGMAS, aa, v_px, u_px)
+    ridge_dev = ridge - 0.5
+    if imaging.polarity == "dark":
+        albedo = imaging.skin_albedo * (1.0 - imaging.ridge_contrast * (ridge_dev + 0.5))
+        gloss = 0.6 + 0.8 * ridge_dev
+    else:
+        albedo = imaging.skin_albedo * (1.0 - imaging.ridge_contrast * (0.5 - ridge_dev))
+        gloss = 0.6 + 0.8 * ridge_dev
+    view = -pts_c / np.linalg.norm(pts_c, axis=0, keepdims=True)
+    z_pad = float(np.percentile(z, 5))
+    diffuse = np.zeros_like(z)
+    spec = np.zeros_like(z)
+    for lx, ly, lz in imaging.lights_mm:          # a few lights, not pixels
+        vec = np.array([lx, ly, lz])[:, None] - pts_c
+        dist = np.linalg.norm(vec, axis=0)
+        l_dir = vec / dist
+        att = (z_pad / dist) ** 2
+        diffuse += att * np.maximum(np.sum(normal * l_dir, axis=0), 0.0)
+        half = l_dir + view
+        half /= np.linalg.norm(half, axis=0, keepdims=True)
+        spec += att * np.maximum(np.sum(normal * half, axis=0), 0.0) ** imaging.shininess
+    n_l = len(imaging.lights_mm)
+    radiance = (albedo * (imaging.ambient + imaging.diffuse * diffuse / n_l)
+                + imaging.specular * gloss * spec / n_l)
+    radiance *= imaging.exposure
+
+    img = _background(rng, imaging, (h, w))
+    img[m] = radiance.astype(np.float32)
+    # depth-dependent defocus (background at the largest blur)
+    zfocus = z_pad + imaging.focus_offset_mm
+    sigma = np.full((h, w), DEFOCUS_SIGMAS[-1], np.float32)
+    sigma[m] = np.hypot(imaging.optics_sigma_px, imaging.defocus_px_per_mm * np.abs(z - zfocus))
+    stack = [img if s == 0 else cv2.GaussianBlur(img, (0, 0), float(s)) for s in DEFOCUS_SIGMAS]
+    img = blur_stack_sample(stack, DEFOCUS_SIGMAS, sigma)
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.cx ** 2 + camera.cy ** 2)
+    img = img * (1.0 - imaging.vignetting * r2).astype(np.float32)
+    noise_sd = np.sqrt(imaging.read_noise ** 2 + imaging.shot_noise * np.clip(img, 0, None))
+    img = img + noise_sd * rng.standard_normal((h, w)).astype(np.float32)
+    image = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+    # truth maps
+    def full(vals, fill=np.nan):
+        out = np.full((h, w), fill, np.float32)
+        out[m] = vals
+        return out
+
+    depth = full(z - z.min())
+    truth = GroundTruth(
+        mask=m, depth=depth, gradient=np.stack([full(gx), full(gy)]),
+        orientation=full(orient), period=full(period), uv=np.stack([full(u_px), full(v_px)]),
+        normals=np.stack([full(normal[i]) for i in range(3)]), meta=dict(meta or {}))
+    pad_f = shape.point(np.array(shape.pad_centre_p), np.array(0.0))
+    pad_c = pose.to_camera(pad_f)
+    truth.meta.update({
+        "kind": "contactless", "camera": camera.to_dict(), "pose": pose.to_dict(),
+        "depth_offset_mm": float(z.min()),
+        "mm_per_px_at_pad": float(pad_c[2] / f), "ppi_at_pad": float(f / pad_c[2] * 25.4),
+        "pad_centre_xy": camera.project(pad_c).tolist(),
+        "polarity": imaging.polarity, "imaging": imaging.to_dict(),
+    })
+    return image, truth

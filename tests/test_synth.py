@@ -1,0 +1,167 @@
+"""The synthetic generator's truth is self-consistent and its physical cue is there.
+
+One finger (three views, one capture, one contact print) is generated once per module.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from finger3d.synth import SynthConfig, generate_finger, load_truth
+from finger3d.synth.camera import Camera, Pose
+from finger3d.synth.dataset import write_finger, finger_seed
+from finger3d.synth.truth import truth_to_bytes
+
+SEED = 12345
+
+
+@pytest.fixture(scope="module")
+def sample():
+    cv2.setNumThreads(1)
+    return generate_finger(SEED, views=("front", "left", "right"), captures=1, contact=1)
+
+
+def _pose(meta: dict) -> Pose:
+    p = meta["pose"]
+    return Pose(p["yaw_deg"], p["roll_deg"], p["pitch_deg"], p["tip_direction"], tuple(p["translation"]))
+
+
+def _camera(meta: dict) -> Camera:
+    return Camera(**meta["camera"])
+
+
+def test_shapes_dtypes_and_conventions(sample):
+    cap = sample.captures[0]["front"]
+    t = cap.truth
+    assert cap.image.dtype == np.uint8 and cap.image.shape == (800, 600)
+    assert t.mask.dtype == bool and 0.2 < t.mask.mean() < 0.7
+    for name, arr in [("depth", t.depth), ("orientation", t.orientation), ("period", t.period)]:
+        assert arr.dtype == np.float32 and arr.shape == (800, 600), name
+        assert np.isnan(arr[~t.mask]).all() and np.isfinite(arr[t.mask]).all(), name
+    assert t.gradient.shape == (2, 800, 600) and t.uv.shape == (2, 800, 600)
+    assert t.normals.shape == (3, 800, 600)
+    assert np.nanmin(t.depth) == 0.0 and np.nanmax(t.depth) > 3.0
+    assert np.nanmin(t.orientation) >= 0.0 and np.nanmax(t.orientation) < 180.0
+    assert np.all(t.normals[2][t.mask] < 0)  # visible normals face the camera
+    assert 600.0 * 0.9 < t.meta["ppi_at_pad"] < 900.0 * 1.1
+    # the finger is brighter than the background (threshold segmentation works)
+    assert np.median(cap.image[t.mask]) > np.median(cap.image[~t.mask]) + 30
+
+
+def test_gradient_is_the_derivative_of_depth(sample):
+    for view in ("front", "left", "right"):
+        t = sample.captures[0][view].truth
+        inner = cv2.erode(t.mask.astype(np.uint8), np.ones((7, 7), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        d = t.depth.astype(np.float64)
+        fd_x = (np.roll(d, -1, 1) - np.roll(d, 1, 1)) / 2.0
+        fd_y = (np.roll(d, -1, 0) - np.roll(d, 1, 0)) / 2.0
+        err = np.hypot(fd_x - t.gradient[0], fd_y - t.gradient[1])[inner]
+        mag = np.hypot(t.gradient[0], t.gradient[1])[inner]
+        assert np.median(err) < 2e-4, view            # mm per px
+        assert np.percentile(err / np.maximum(mag, 1e-3), 99) < 0.02, view
+
+
+def test_same_skin_point_has_same_uv_in_two_views(sample):
+    front = sample.captures[0]["front"].truth
+    for other in ("left", "right"):
+        side = sample.captures[0][other].truth
+        cam_f, cam_s = _camera(front.meta), _camera(side.meta)
+        pose_f, pose_s = _pose(front.meta), _pose(side.meta)
+        yy, xx = np.nonzero(front.mask)
+        pick = np.random.default_rng(0).choice(yy.size, 4000, replace=False)
+        yy, xx = yy[pick], xx[pick]
+        z = front.depth[yy, xx] + front.meta["depth_offset_mm"]
+        pts_c = cam_f.rays(xx.astype(float), yy.astype(float)) * z
+        pts_s = pose_s.to_camera(pose_f.to_finger(pts_c))
+        px = cam_s.project(pts_s)
+        xi, yi = np.rint(px).astype(int)
+        inside = (xi > 2) & (yi > 2) & (xi < cam_s.width - 3) & (yi < cam_s.height - 3)
+        xi, yi, pts_s, px, sel = xi[inside], yi[inside], pts_s[:, inside], px[:, inside], np.nonzero(inside)[0]
+        inner = cv2.erode(side.mask.astype(np.uint8), np.ones((5, 5), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        depth_s = side.depth[yi, xi] + side.meta["depth_offset_mm"]
+        visible = inner[yi, xi] & (np.abs(depth_s - pts_s[2]) < 0.05)
+        assert visible.sum() > 1000, other
+        # uv of the side view at the projected (fractional) position, bilinear
+        uv_s = np.stack([cv2.remap(side.uv[c], px[0][visible].astype(np.float32)[None],
+                                   px[1][visible].astype(np.float32)[None], cv2.INTER_LINEAR)[0]
+                         for c in range(2)])
+        uv_f = front.uv[:, yy[sel[visible]], xx[sel[visible]]]
+        err = np.hypot(*(uv_s - uv_f))
+        assert np.median(err) < 0.05, other           # master px (0.05 px = 2.5 um)
+        assert np.percentile(err, 99) < 0.3, other
+
+
+def _local_period(image: np.ndarray, cx: int, cy: int, half: int = 48) -> float:
+    """Local Fourier estimate of the ridge period (px) in a window centred at (cx, cy)."""
+    try:
+        from finger3d.ridges import mean_ridge_period
+    except ImportError:  # pragma: no cover - the preprocessing engineer's module
+        mean_ridge_period = None
+    win = image[cy - half:cy + half, cx - half:cx + half].astype(np.float32) / 255.0
+    if mean_ridge_period is not None:
+        return float(mean_ridge_period(win, None))
+    win = (win - win.mean()) * np.outer(np.hanning(2 * half), np.hanning(2 * half))
+    spec = np.abs(np.fft.fftshift(np.fft.fft2(win, s=(256, 256)))) ** 2
+    fy, fx = np.meshgrid(np.fft.fftshift(np.fft.fftfreq(256)), np.fft.fftshift(np.fft.fftfreq(256)),
+                         indexing="ij")
+    r = np.hypot(fx, fy)
+    spec[(r < 1 / 30) | (r > 1 / 3)] = 0
+    return float(1.0 / r.flat[np.argmax(spec)])
+
+
+def test_rendered_period_matches_true_period_at_pad_centre(sample):
+    for view in ("front", "left", "right"):
+        cap = sample.captures[0][view]
+        t = cap.truth
+        cx, cy = (int(round(v)) for v in t.meta["pad_centre_xy"])
+        true = float(np.nanmedian(t.period[cy - 24:cy + 24, cx - 24:cx + 24]))
+        measured = _local_period(cap.image, cx, cy)
+        assert abs(measured - true) / true < 0.10, (view, measured, true)
+
+
+def test_true_period_falls_toward_the_border(sample):
+    t = sample.captures[0]["front"].truth
+    cx, cy = (int(round(v)) for v in t.meta["pad_centre_xy"])
+    row_mask = t.mask[cy]
+    cols = np.nonzero(row_mask)[0]
+    centre = float(np.nanmedian(t.period[cy, cx - 5:cx + 6]))
+    left_edge = float(t.period[cy, cols[0] + 3])
+    right_edge = float(t.period[cy, cols[-1] - 3])
+    assert left_edge < 0.5 * centre and right_edge < 0.5 * centre
+    # cosine foreshortening: period / centre period tracks |n_z| (the cosine of the slant)
+    m = t.mask
+    ratio = t.period[m] / centre
+    cos = -t.normals[2][m]
+    assert np.corrcoef(ratio, cos)[0, 1] > 0.8
+
+
+def test_truth_roundtrip_and_determinism(sample, tmp_path):
+    cap = sample.captures[0]["front"]
+    data = truth_to_bytes(cap.truth)
+    assert data == truth_to_bytes(cap.truth)
+    path = tmp_path / "x.npz"
+    path.write_bytes(data)
+    back = load_truth(path)
+    assert np.array_equal(back.mask, cap.truth.mask)
+    for key in ("depth", "gradient", "uv"):
+        a, b = getattr(back, key), getattr(cap.truth, key)
+        assert a.dtype == np.float32
+        np.testing.assert_allclose(a[..., cap.truth.mask], b[..., cap.truth.mask], rtol=2e-5, atol=1e-6)
+    assert back.meta["view"] == "front" and back.meta["seed"] == SEED
+
+
+def test_same_seed_same_bytes_different_seed_different(tmp_path):
+    cfg = SynthConfig()
+    a = generate_finger(7, views=("front",), captures=1, contact=1, config=cfg)
+    b = generate_finger(7, views=("front",), captures=1, contact=1, config=cfg)
+    c = generate_finger(8, views=("front",), captures=1, contact=1, config=cfg)
+    ra = write_finger(a, tmp_path / "a")
+    write_finger(b, tmp_path / "b")
+    write_finger(c, tmp_path / "c")
+    for row in ra:
+        for key in ("image", "truth"):
+            assert (tmp_path / "a" / row[key]).read_bytes() == (tmp_path / "b" / row[key]).read_bytes()
+    assert not np.array_equal(a.master.image, c.master.image)
+    assert not np.array_equal(a.captures[0]["front"].image, c.captures[0]["front"].image)
+    assert finger_seed(0, 1) != finger_seed(0, 2) and finger_seed(0, 1) == finger_seed(0, 1)
