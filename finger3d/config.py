@@ -24,7 +24,9 @@ class PreprocessConfig:
 
     # segmentation
     segmentation_threshold: float | None = None  # grey level in (0, 1); None = Otsu
-    smoothing_sigma_px: float = 2.0              # Gaussian blur before thresholding (input px)
+    smoothing_sigma_px: float | None = None      # Gaussian blur before thresholding (input px);
+                                                 # None = half the coarse ridge period
+    hysteresis_fraction: float = 0.5             # grow into pixels above bg + f (thr - bg); 1 = off
     border_smoothing_px: int = 7                 # morphological open/close radius of the mask
     min_contrast: float = 0.04                   # 1..99 percentile grey range below = "uniform"
     min_finger_area_fraction: float = 0.01       # smaller largest region = "no finger"
@@ -39,7 +41,7 @@ class PreprocessConfig:
     period_method: Literal["xsignature", "fourier"] = "fourier"
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
     max_ridge_period_px: float = 40.0
-    min_ridge_quality: float = 0.05              # spectral ridge clarity in the disk, below = no ridges
+    min_ridge_coherence: float = 0.35            # orientation coherence in the disk, below = no ridges
     # yaw and tip
     yaw_deg: float | None = None                 # None = estimate; else the tip direction, CCW from up
     tip_direction: Literal["auto", "up", "down", "left", "right"] = "auto"

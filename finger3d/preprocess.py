@@ -37,7 +37,7 @@ import numpy as np
 
 from .config import PreprocessConfig
 from .errors import ConfigError, NoFingerError
-from .ridges import coarse_ridge_period, mean_ridge_period
+from .ridges import coarse_ridge_period, mean_ridge_period, orientation_field
 
 __all__ = ["Preprocessed", "preprocess", "segment_finger", "finger_axis", "to_input",
            "to_preprocessed"]
@@ -175,32 +175,63 @@ def _largest_filled(binary: np.ndarray) -> np.ndarray:
     return out
 
 
+def segmentation_blur_sigma(image: np.ndarray, config: PreprocessConfig) -> float:
+    """Blur (input px) before thresholding: ``config.smoothing_sigma_px``, or, when None, half
+    the coarse ridge period of the whole image, so that the ridge texture averages out."""
+    if config.smoothing_sigma_px is not None:
+        return float(config.smoothing_sigma_px)
+    h, w = image.shape
+    f = min(1.0, 512.0 / max(h, w))                      # estimate on a <= 512 px copy
+    small = cv2.resize(image, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1 else image
+    p, _ = coarse_ridge_period(small, None, max(config.min_ridge_period_px * f, 2.0),
+                               max(config.max_ridge_period_px * f, 4.0))
+    p = p / f if np.isfinite(p) else 10.0
+    return float(np.clip(0.5 * p, 1.0, 0.02 * max(h, w) + 1.0))
+
+
 def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndarray, float]:
     """Finger mask (bool, input frame) and the threshold used (grey level in [0, 1]).
 
-    The finger is taken as the bright class (contactless photos light the finger against a dark
-    background); if the bright class covers most of the image border, the polarity is flipped.
+    Blur (``segmentation_blur_sigma``), threshold (Otsu or ``config.segmentation_threshold``),
+    then hysteresis: the largest region above the threshold grows into connected pixels above
+    ``bg + config.hysteresis_fraction * (threshold - bg)`` (bg: median grey below the threshold),
+    which recovers the dim, shaded sides of the finger. The largest external contour is drawn
+    filled (holes filled) and smoothed by an open/close of radius ``border_smoothing_px``.
+    The finger is taken as the bright class (contactless photos light the finger against a
+    darker background); if the bright class covers most of the image border, it is flipped.
     """
     img = np.asarray(image, np.float32)
-    blur = cv2.GaussianBlur(img, (0, 0), config.smoothing_sigma_px) if config.smoothing_sigma_px > 0 else img
+    sigma = segmentation_blur_sigma(img, config)
+    blur = cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
     u8 = np.clip(blur * 255.0 + 0.5, 0, 255).astype(np.uint8)
     if config.segmentation_threshold is None:
-        t, binary = cv2.threshold(u8, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        t, _ = cv2.threshold(u8, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
         thr = float(t) / 255.0
     else:
         thr = float(config.segmentation_threshold)
-        binary = (blur > thr).astype(np.uint8)
+    binary = (blur > thr).astype(np.uint8)
     border = np.concatenate([binary[0], binary[-1], binary[:, 0], binary[:, -1]])
-    if border.mean() > 0.5:
-        binary = 1 - binary
-    mask = _largest_filled(binary)
+    flipped = border.mean() > 0.5
+    if flipped:
+        blur, thr, binary = 1.0 - blur, 1.0 - thr, 1 - binary
+    core = _largest_filled(binary)
+    if config.hysteresis_fraction < 1.0 and core.any():
+        below = blur[binary == 0]
+        bg = float(np.median(below)) if below.size else 0.0
+        low = bg + float(config.hysteresis_fraction) * (thr - bg)
+        n, labels = cv2.connectedComponents((blur > low).astype(np.uint8), connectivity=8)
+        hit = np.bincount(labels[core > 0], minlength=n)
+        hit[0] = 0
+        grown = (labels == int(hit.argmax())).astype(np.uint8)
+        core = _largest_filled(grown | core)
+    mask = core
     r = int(config.border_smoothing_px)
     if r > 0 and mask.any():
         k = _disk_kernel(r)
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k, borderType=cv2.BORDER_REPLICATE)
         mask = _largest_filled(mask)
-    return mask.astype(bool), thr
+    return mask.astype(bool), (1.0 - thr if flipped else thr)
 
 
 # --------------------------------------------------------------------------------------------
@@ -214,11 +245,14 @@ def _moments_axis(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, np.array([np.cos(ang), np.sin(ang)])
 
 
-def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float,
+                     inside_image: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows y, chord mid-points x and widths of every row of a (roughly vertical) finger mask.
 
-    Rows narrower than ``min_width_fraction`` x the 90th-percentile width (the rounded tip, a
-    sliver at a border) are left out.
+    Left out: rows narrower than ``min_width_fraction`` x the 90th-percentile width (the
+    rounded tip, a sliver at a border), and rows whose chord ends on the image border
+    (``inside_image`` False there: the border cuts the chord, so its mid-point is off the axis).
     """
     m = mask_u8.astype(bool)
     rows = np.nonzero(m.any(axis=1))[0]
@@ -230,6 +264,8 @@ def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float) -> tuple[np
     last = w - 1 - sub[:, ::-1].argmax(axis=1)
     width = (last - first + 1).astype(float)
     keep = width >= min_width_fraction * np.quantile(width, 0.9)
+    if inside_image is not None:
+        keep &= inside_image[rows, np.maximum(first - 2, 0)] & inside_image[rows, np.minimum(last + 2, w - 1)]
     return rows[keep].astype(float), 0.5 * (first[keep] + last[keep]), width[keep]
 
 
@@ -286,7 +322,10 @@ def finger_axis(mask: np.ndarray, config: PreprocessConfig) -> FingerAxis:
         big = int(np.ceil(np.hypot(h, w)))
         rot[:, 2] += (big / 2.0 - centre)               # keep the whole mask in view
         rm = cv2.warpAffine(m8, rot, (big, big), flags=cv2.INTER_NEAREST)
-        ys, xs, widths = _chord_midpoints(rm, config.axis_min_width_fraction)
+        inside = cv2.warpAffine(np.ones_like(m8), rot, (big, big), flags=cv2.INTER_NEAREST,
+                                borderValue=0)
+        inside = cv2.erode(inside, np.ones((3, 3), np.uint8), borderValue=0).astype(bool)
+        ys, xs, widths = _chord_midpoints(rm, config.axis_min_width_fraction, inside)
         if ys.size < 3:
             break
         width = float(np.median(widths))
@@ -363,8 +402,11 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("period_method must be 'fourier' or 'xsignature'")
     if c.tip_direction not in ("auto", "up", "down", "left", "right"):
         problems.append("tip_direction must be auto, up, down, left or right")
-    if c.margin_px < 0 or c.smoothing_sigma_px < 0 or c.border_smoothing_px < 0:
+    if c.margin_px < 0 or c.border_smoothing_px < 0 or (
+            c.smoothing_sigma_px is not None and c.smoothing_sigma_px < 0):
         problems.append("margin_px, smoothing_sigma_px and border_smoothing_px must be >= 0")
+    if not 0.0 <= c.hysteresis_fraction <= 1.0:
+        problems.append("hysteresis_fraction must be in [0, 1]")
     if problems:
         raise ConfigError("invalid PreprocessConfig: " + "; ".join(problems))
 
@@ -424,10 +466,11 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
 
     # 4. scale from the mean period in the central disk of the distal phalanx
     cx, cy, radius = central_disk(mask, axis, cfg)
-    period, quality = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
-    if not np.isfinite(period) or quality < cfg.min_ridge_quality:
-        raise NoFingerError(f"no ridge pattern found in the central disk of the finger (ridge "
-                            f"clarity {quality:.2f} < {cfg.min_ridge_quality:.2f})")
+    period, coherence = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
+    if not np.isfinite(period) or coherence < cfg.min_ridge_coherence:
+        raise NoFingerError(f"no ridge pattern found in the central disk of the finger "
+                            f"(orientation coherence {coherence:.2f}, minimum "
+                            f"{cfg.min_ridge_coherence:.2f})")
     scale = float(cfg.target_ridge_period_px / period)
     t4 = time.perf_counter()
     timings["period"] = t4 - t3
@@ -495,16 +538,24 @@ def central_disk(mask: np.ndarray, axis: FingerAxis,
 
 def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, float, float],
                  cfg: PreprocessConfig) -> tuple[float, float]:
-    """Mean ridge period (input px) in the central disk and a ridge-clarity figure in [0, 1]."""
+    """Mean ridge period (input px) in the central disk, and the ridge evidence there: the mean
+    structure-tensor coherence in [0, 1] at the scale of that period (real ridges >= 0.58 on
+    the ds1 photos, noise or a smooth blob <= 0.22)."""
     cx, cy, r = disk
     h, w = mask.shape
     pad = int(np.ceil(r + 2 * cfg.max_ridge_period_px))
     y0, y1 = max(int(cy) - pad, 0), min(int(cy) + pad + 1, h)
     x0, x1 = max(int(cx) - pad, 0), min(int(cx) + pad + 1, w)
     sub, msub = enhanced[y0:y1, x0:x1], mask[y0:y1, x0:x1]
-    _, quality = coarse_ridge_period(sub, msub, cfg.min_ridge_period_px, cfg.max_ridge_period_px)
     period = mean_ridge_period(sub, msub, method=cfg.period_method,
                                region=(cx - x0, cy - y0, r),
                                min_period_px=cfg.min_ridge_period_px,
                                max_period_px=cfg.max_ridge_period_px)
-    return period, quality
+    if not np.isfinite(period):
+        return period, 0.0
+    _, coh = orientation_field(sub, msub, gradient_sigma_px=max(period / 8.0, 0.5),
+                               smoothing_sigma_px=period, return_coherence=True)
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    in_disk = msub & (((xx - cx) ** 2 + (yy - cy) ** 2) <= r * r)
+    vals = coh[in_disk & np.isfinite(coh)]
+    return period, float(vals.mean()) if vals.size else 0.0

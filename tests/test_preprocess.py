@@ -1,0 +1,317 @@
+"""finger3d.preprocess: scale, yaw, tip, frames, errors; on made-up fingers, ds1 and synth samples.
+
+Measured numbers are printed (run with ``-s`` to see them).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from finger3d import ridges
+from finger3d.config import PreprocessConfig
+from finger3d.errors import ConfigError, NoFingerError
+from finger3d.io import read_image
+from finger3d.preprocess import (Preprocessed, finger_axis, preprocess, segment_finger,
+                                 to_input, to_preprocessed)
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+DS1 = ASSETS / "real" / "ds1"
+SAMPLES = ASSETS / "samples"
+DS1_VIEW0 = sorted((DS1 / "raw").glob("*_0.png"))
+DS1_NOMINAL_SCALE = 1.28          # 2 x 0.58 x 10 / 9.1 (assets/real/ATTRIBUTION.md)
+DS1_MAGNIFICATION = 2 * 0.58      # device-print px per ds1 view-0 px (rig, fitted by matching)
+
+
+# --------------------------------------------------------------------------------- helpers
+def made_up_finger(yaw_deg: float, period: float = 8.0, shape=(480, 640), width: float = 200.0,
+                   seed: int = 0) -> np.ndarray:
+    """A finger-shaped bright region (rounded tip, base cut by the image border) with whorl
+    ridges of a constant ``period`` px, on a dark noisy background; the tip points ``yaw_deg``
+    CCW on screen from "up"."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    a = np.radians(yaw_deg)
+    d = np.array([-np.sin(a), -np.cos(a)])             # tip direction, image coords
+    perp = np.array([-d[1], d[0]])
+    c = np.array([w / 2.0, h / 2.0])
+    cap = c + 0.6 * width * d                           # centre of the rounded tip
+    s = (xx - c[0]) * d[0] + (yy - c[1]) * d[1]
+    lat = (xx - c[0]) * perp[0] + (yy - c[1]) * perp[1]
+    r = width / 2.0
+    inside = ((np.abs(lat) <= r) & (s <= 0.6 * width)) | (np.hypot(xx - cap[0], yy - cap[1]) <= r)
+    rad = np.hypot(xx - c[0] - 0.2 * width * d[0], yy - c[1] - 0.2 * width * d[1])
+    ridges_ = 0.5 + 0.5 * np.cos(2 * np.pi * rad / period)
+    shade = np.clip(1.0 - (lat / r) ** 2, 0, 1) ** 0.3
+    img = np.where(inside, (0.35 + 0.45 * ridges_) * (0.5 + 0.5 * shade), 0.05)
+    img = img + np.random.default_rng(seed).normal(0, 0.02, shape)
+    return np.clip(img, 0, 1).astype(np.float32)
+
+
+def axis_tilt_deg(mask: np.ndarray) -> float:
+    """Angle of the mask's long axis from vertical (deg)."""
+    mo = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    ang = 0.5 * np.degrees(np.arctan2(2 * mo["mu11"], mo["mu20"] - mo["mu02"]))  # from +x
+    return float((ang % 180.0) - 90.0)
+
+
+def tip_is_on_top(mask: np.ndarray, frac: float = 0.15) -> bool:
+    """The narrower (rounded) end of an upright mask is at the top."""
+    rows = np.nonzero(mask.any(axis=1))[0]
+    n = max(int(frac * (rows[-1] - rows[0])), 1)
+    return mask[rows[0]:rows[0] + n].sum() < mask[rows[-1] - n + 1:rows[-1] + 1].sum()
+
+
+def wrap180(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def disk_in_input(p: Preprocessed) -> tuple[float, float, float]:
+    """The period disk (cx, cy, r) in input px."""
+    inv = cv2.invertAffineTransform(p.transform)
+    cx, cy = inv @ np.array([*p.disk_centre_xy, 1.0])
+    return float(cx), float(cy), p.disk_radius_px / p.scale
+
+
+# --------------------------------------------------------------------------------- made-up
+@pytest.mark.parametrize("yaw", [0.0, 25.0, 90.0, -90.0, 180.0, 145.0, -60.0])
+def test_made_up_finger_scale_yaw_tip(yaw):
+    img = made_up_finger(yaw, period=8.0)
+    p = preprocess(img, PreprocessConfig())
+    assert abs(p.scale / (10.0 / 8.0) - 1) < 0.03
+    assert abs(wrap180(p.yaw_deg - yaw)) < 1.0
+    # the true tip direction maps to "up" and the true tip point to the top of the output mask
+    a = np.radians(yaw)
+    d_out = p.transform[:, :2] @ np.array([-np.sin(a), -np.cos(a)])
+    assert abs(np.degrees(np.arctan2(d_out[0], -d_out[1]))) < 1.0
+    h, w = 480, 640
+    tip_in = np.array([w / 2.0, h / 2.0]) + (0.6 * 200 + 100) * np.array([-np.sin(a), -np.cos(a)])
+    tx, ty = p.transform @ np.array([*tip_in, 1.0])
+    rows = np.nonzero(p.mask.any(axis=1))[0]
+    assert abs(ty - rows[0]) < 5.0
+    assert abs(tx - np.nonzero(p.mask[rows[0] + 2])[0].mean()) < 3.0
+    assert p.image.dtype == np.float32 and p.grey.dtype == np.float32 and p.mask.dtype == bool
+    assert p.image.shape == p.mask.shape == p.grey.shape
+    assert 0.0 <= p.image.min() and p.image.max() <= 1.0
+    assert not p.image[~p.mask].any()
+    assert set(p.timings) >= {"segment", "enhance", "yaw", "period", "warp", "total"}
+
+
+@pytest.mark.parametrize("method", ["fourier", "xsignature"])
+@pytest.mark.parametrize("period", [6.0, 11.0, 16.0])
+def test_made_up_finger_period_methods(method, period):
+    img = made_up_finger(30.0, period=period, shape=(600, 800), width=260)
+    p = preprocess(img, PreprocessConfig(period_method=method))
+    assert abs(p.input_ridge_period_px / period - 1) < 0.03
+    # the output frame has the target period
+    out = ridges.mean_ridge_period(p.grey, p.mask, region=(*p.disk_centre_xy, p.disk_radius_px))
+    assert abs(out / 10.0 - 1) < 0.04
+
+
+def test_overrides_tip_and_yaw():
+    img = made_up_finger(90.0)
+    p = preprocess(img, PreprocessConfig(tip_direction="right"))   # wrong on purpose
+    assert abs(wrap180(p.yaw_deg + 90.0)) < 1.0 and p.tip_evidence == "config"
+    q = preprocess(img, PreprocessConfig(yaw_deg=80.0))
+    d_out = q.transform[:, :2] @ np.array([-1.0, 0.0])            # the true tip direction
+    assert q.yaw_deg == 80.0 and abs(np.degrees(np.arctan2(d_out[0], -d_out[1])) + 10.0) < 0.5
+
+
+def test_transform_and_resampling_helpers():
+    img = made_up_finger(35.0)
+    p = preprocess(img)
+    # the affine is a similarity with the reported scale and rotation
+    a = p.transform[:, :2]
+    assert np.allclose(np.linalg.svd(a, compute_uv=False), p.scale, rtol=1e-9)
+    # input mask -> preprocessed frame == mask, and back
+    m_p = to_preprocessed(p.input_mask, p.transform, p.shape)
+    assert m_p.dtype == bool and (m_p & p.mask).sum() / (m_p | p.mask).sum() > 0.97
+    m_in = p.to_input(p.mask)
+    assert m_in.shape == p.input_shape
+    assert (m_in & p.input_mask).sum() / (m_in | p.input_mask).sum() > 0.97
+    # the grey image is the input resampled
+    g = to_preprocessed(img, p.transform, p.shape)
+    inner = cv2.erode(p.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    assert np.nanmax(np.abs(g - p.grey)[inner]) < 0.1
+    # float maps: NaN outside the source frame; multi-channel maps; labels stay integers
+    ramp = np.tile(np.arange(p.shape[1], dtype=np.float32), (p.shape[0], 1))
+    back = to_input(ramp, p.transform, p.input_shape)
+    assert np.isnan(back).any() and np.isfinite(back[p.input_mask]).all()
+    x_in = (p.transform[0, 0] * np.arange(p.input_shape[1])[None, :]
+            + p.transform[0, 1] * np.arange(p.input_shape[0])[:, None] + p.transform[0, 2])
+    ok = np.isfinite(back)
+    assert np.abs(back[ok] - x_in[ok]).max() < 1e-2
+    two = to_input(np.stack([ramp, 2 * ramp]), p.transform, p.input_shape)
+    assert two.shape == (2, *p.input_shape) and np.allclose(two[1][ok], 2 * back[ok], atol=1e-3)
+    labels = (p.mask.astype(np.int32) * 7)
+    lab_in = to_input(labels, p.transform, p.input_shape)
+    assert lab_in.dtype == np.int32 and set(np.unique(lab_in)) <= {0, 7}
+    near = to_input(ramp, p.transform, p.input_shape, interpolation="nearest")
+    assert np.allclose(near[ok], np.rint(near[ok]))
+
+
+# --------------------------------------------------------------------------------- errors
+@pytest.mark.parametrize("kind", ["black", "white", "grey", "noise", "blob", "tiny"])
+def test_no_finger(kind):
+    h, w = 300, 400
+    rng = np.random.default_rng(0)
+    if kind == "black":
+        img = np.zeros((h, w), np.float32)
+    elif kind == "white":
+        img = np.ones((h, w), np.float32)
+    elif kind == "grey":
+        img = np.full((h, w), 0.5, np.float32) + rng.normal(0, 0.003, (h, w)).astype(np.float32)
+    elif kind == "noise":
+        img = rng.random((h, w)).astype(np.float32)
+    elif kind == "blob":                                # a smooth bright finger shape, no ridges
+        img = (made_up_finger(0.0, shape=(h, w), width=150) > 0.2).astype(np.float32)
+        img = cv2.GaussianBlur(img * 0.7 + 0.05, (0, 0), 3) + rng.normal(0, 0.01, (h, w)).astype(np.float32)
+    else:
+        img = np.full((h, w), 0.05, np.float32)
+        img[100:110, 100:110] = 0.8
+    with pytest.raises(NoFingerError) as exc:
+        preprocess(np.clip(img, 0, 1).astype(np.float32))
+    assert str(exc.value)
+
+
+@pytest.mark.parametrize("bad", [dict(clahe_clip_limit=0), dict(central_disk_fraction=0),
+                                 dict(min_ridge_period_px=50), dict(period_method="hong"),
+                                 dict(tip_direction="north"), dict(hysteresis_fraction=2)])
+def test_bad_config(bad):
+    with pytest.raises(ConfigError):
+        preprocess(made_up_finger(0.0), dataclasses.replace(PreprocessConfig(), **bad))
+
+
+def test_uint8_input_accepted():
+    img = made_up_finger(10.0)
+    p = preprocess((img * 255).astype(np.uint8))
+    assert abs(p.scale / 1.25 - 1) < 0.03
+
+
+# --------------------------------------------------------------------------------- ds1 (real)
+def _sire_period(name: str, method: str) -> float:
+    """Mean period of the device's unwrapped print of the same capture, in its central disk."""
+    s = read_image(DS1 / "sire" / f"SIRE-{name}_1.png")
+    m, _ = segment_finger(s, PreprocessConfig())
+    ys, xs = np.nonzero(m)
+    return ridges.mean_ridge_period(s, m, method,
+                                    region=(xs.mean(), ys.mean(), np.sqrt(0.2 * m.sum() / np.pi)))
+
+
+@pytest.fixture(scope="module")
+def ds1_results():
+    if not DS1_VIEW0:
+        pytest.skip("assets/real/ds1 is missing")
+    out = {}
+    for f in DS1_VIEW0:
+        name = f.name[:-len("_1_0.png")]
+        p = preprocess(read_image(f), PreprocessConfig())
+        sire_scale = DS1_MAGNIFICATION * 10.0 / _sire_period(name, "fourier")
+        out[name] = (p, sire_scale)
+    print("\nds1 view 0: scale, vs 1.28, vs SIRE-derived, yaw, output axis tilt, tip on top, ms")
+    for name, (p, s_sire) in out.items():
+        print(f"  {name:5s} {p.scale:.3f} {100 * (p.scale / DS1_NOMINAL_SCALE - 1):+6.1f}% "
+              f"{100 * (p.scale / s_sire - 1):+6.1f}%  {p.yaw_deg:7.2f} "
+              f"{axis_tilt_deg(p.mask):+.2f} {tip_is_on_top(p.mask)} "
+              f"{1e3 * p.timings['total']:.0f}")
+    return out
+
+
+def test_ds1_yaw_and_tip(ds1_results):
+    for name, (p, _) in ds1_results.items():
+        assert abs(axis_tilt_deg(p.mask)) < 3.0, name
+        assert tip_is_on_top(p.mask), name
+        assert p.tip_evidence == "border", name
+    # the fingertip points left on every landscape image here, up on 1_4 (portrait)
+    yaws = {n: p.yaw_deg for n, (p, _) in ds1_results.items()}
+    assert abs(wrap180(yaws.pop("1_4"))) < 10.0
+    assert all(abs(wrap180(y - 90.0)) < 10.0 for y in yaws.values())
+
+
+def test_ds1_scale_against_sire(ds1_results):
+    """Scale vs the per-finger value implied by the rig magnification (2 x 0.58) and the period
+    of the device's own unwrapped print of the same capture (same estimator, so its calibration
+    cancels): the estimator must see the same ridges in the photo as in the device print."""
+    err = np.array([p.scale / s - 1 for p, s in ds1_results.values()])
+    assert abs(np.median(err)) < 0.05
+    assert np.all(np.abs(err) < 0.16)
+
+
+@pytest.mark.xfail(reason="the nominal 1.28 assumes the device prints have a 9.1 px period; the "
+                          "project's estimators (within 1-3% on synthetic ridges of known period) "
+                          "measure 7.9-8.3 px in their central disk (and 8.1 px on FVC2002 at "
+                          "500 ppi), so a true 10 px period needs ~1.41 here", strict=False)
+def test_ds1_scale_against_nominal(ds1_results):
+    err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _ in ds1_results.values()])
+    assert abs(np.median(err)) < 0.05 and np.all(np.abs(err) < 0.10)
+
+
+# --------------------------------------------------------------------------------- synthetic
+def _sample_rows():
+    man = SAMPLES / "manifest.csv"
+    if not man.exists():
+        return []
+    with open(man) as fh:
+        rows = [r for r in csv.DictReader(fh) if r["kind"] == "contactless"]
+    return [r for r in rows if (SAMPLES / r["image"]).exists() and (SAMPLES / r["truth"]).exists()]
+
+
+@pytest.fixture(scope="module")
+def synth_results():
+    rows = _sample_rows()
+    if not rows:
+        pytest.skip("assets/samples has no contactless samples")
+    import json
+
+    from finger3d.synth.camera import TIP_ANGLES_DEG
+
+    def load(npz):                      # the fields used here, read straight from the file
+        z = np.load(npz)
+        meta = z["meta_json"]
+        meta = json.loads(str(meta.reshape(-1)[0] if meta.ndim else meta.item()))
+        return z["mask"].astype(bool), z["period"].astype(np.float32), meta
+
+    out = []
+    print("\nsynthetic samples: scale vs truth period in the disk, vs finger mean period, yaw err")
+    for r in rows:
+        img = read_image(SAMPLES / r["image"])
+        mask, period, meta = load(SAMPLES / r["truth"])
+        p = preprocess(img, PreprocessConfig())
+        cx, cy, rad = disk_in_input(p)
+        yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+        disk = ((xx - cx) ** 2 + (yy - cy) ** 2 <= rad ** 2) & mask & np.isfinite(period)
+        s_disk = 10.0 / float(np.mean(period[disk]))
+        s_finger = meta["mm_per_px_at_pad"] * 10.0 / meta["mean_period_mm"]
+        pose = meta["pose"]
+        yaw_true = TIP_ANGLES_DEG[pose["tip_direction"]] + pose["yaw_deg"]
+        e_yaw = wrap180(p.yaw_deg - yaw_true)
+        out.append((r["image"], p.scale / s_disk - 1, p.scale / s_finger - 1, e_yaw))
+        print(f"  {r['image']:28s} {100 * out[-1][1]:+5.1f}% {100 * out[-1][2]:+5.1f}% {e_yaw:+.2f}")
+    return out
+
+
+def test_synthetic_scale(synth_results):
+    err = np.array([e for _, e, _, _ in synth_results])
+    assert np.all(np.abs(err) < 0.05), err
+
+
+def test_synthetic_yaw(synth_results):
+    err = np.array([e for _, _, _, e in synth_results])
+    assert np.all(np.abs(err) < 2.0), err
+
+
+# --------------------------------------------------------------------------------- speed
+@pytest.mark.benchmark
+def test_speed_1280x1024():
+    img = made_up_finger(90.0, period=16.0, shape=(1024, 1280), width=420)
+    preprocess(img)
+    t = time.perf_counter()
+    p = preprocess(img)
+    dt = time.perf_counter() - t
+    print({k: round(v * 1e3, 1) for k, v in p.timings.items()})
+    assert dt < 0.1

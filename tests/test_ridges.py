@@ -1,0 +1,160 @@
+"""finger3d.ridges: orientation convention, period accuracy, spread, speed."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from finger3d import ridges
+
+H, W = 240, 320
+
+
+def oriented_sinusoid(angle_deg: float, period: float, shape=(H, W), noise: float = 0.0,
+                      seed: int = 0) -> np.ndarray:
+    """Ridges whose direction is ``angle_deg`` CCW *on screen* (y up) from +x."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float64)
+    a = np.radians(angle_deg)
+    # ridge direction on screen (cos a, sin a) -> image coords (cos a, -sin a); normal below
+    t = xx * np.sin(a) + yy * np.cos(a)
+    img = 0.5 + 0.4 * np.cos(2 * np.pi * t / period)
+    if noise:
+        img = img + np.random.default_rng(seed).normal(0, noise, shape)
+    return img.astype(np.float32)
+
+
+def rings(period: float, shape=(300, 300), centre=(113, 170), noise=0.1, seed=0) -> np.ndarray:
+    """Concentric (whorl-like) ridges with a constant period, sharpened, shaded and noisy."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float64)
+    r = np.hypot(xx - centre[0], yy - centre[1])
+    shade = 0.3 + 0.5 * np.exp(-((xx - 150) ** 2 + (yy - 150) ** 2) / (2 * 120 ** 2))
+    img = shade * (1 + 0.3 * np.tanh(3 * np.cos(2 * np.pi * r / period)))
+    img += np.random.default_rng(seed).normal(0, noise * 0.3, shape)
+    return img.astype(np.float32)
+
+
+def circular_mean_deg(o: np.ndarray) -> float:
+    v = o[np.isfinite(o)]
+    return float(np.degrees(np.angle(np.mean(np.exp(2j * np.radians(v))))) / 2 % 180)
+
+
+def ang_diff(a: float, b: float) -> float:
+    return abs((a - b + 90) % 180 - 90)
+
+
+# ------------------------------------------------------------------------------ orientation
+def test_orientation_convention_upper_right_is_45():
+    # a ridge running to the upper right of the screen: pixels (x + t, y - t) lie on one ridge
+    img = oriented_sinusoid(45.0, 9.0)
+    k = np.arange(20)
+    assert np.ptp(img[100 - k, 100 + k]) < 1e-4               # up-right: along one ridge
+    assert np.ptp(img[100 + k, 100 + k]) > 0.5                # down-right: across the ridges
+    o = ridges.orientation_field(img)
+    assert ang_diff(circular_mean_deg(o[20:-20, 20:-20]), 45.0) < 0.5
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 90.0, 120.0, 150.0, 175.0])
+@pytest.mark.parametrize("period", [5.0, 10.0, 16.0])
+def test_orientation_accuracy(angle, period):
+    o = ridges.orientation_field(oriented_sinusoid(angle, period, noise=0.1))
+    inner = o[20:-20, 20:-20]
+    assert np.all((inner >= 0) & (inner < 180))
+    assert ang_diff(circular_mean_deg(inner), angle) < 1.0
+
+
+def test_orientation_mask_and_coherence():
+    img = oriented_sinusoid(60.0, 8.0)
+    mask = np.zeros(img.shape, bool)
+    mask[40:200, 60:260] = True
+    o, coh = ridges.orientation_field(img, mask, return_coherence=True)
+    assert np.isnan(o[~mask]).all() and np.isfinite(o[mask]).all()
+    assert np.nanmedian(coh[mask]) > 0.9
+    noise = np.random.default_rng(1).random(img.shape).astype(np.float32)
+    _, coh_n = ridges.orientation_field(noise, None, return_coherence=True)
+    assert np.nanmedian(coh_n) < 0.3
+
+
+def test_block_spectra_orientation_agrees():
+    bs = ridges.block_spectra(oriented_sinusoid(120.0, 9.0), None, block_px=32)
+    assert ang_diff(circular_mean_deg(bs.orientation), 120.0) < 1.0
+    assert np.nanmedian(bs.quality) > 0.5
+
+
+# ------------------------------------------------------------------------------ period
+@pytest.mark.parametrize("period", [5.0, 6.0, 8.0, 10.0, 14.0, 20.0])
+@pytest.mark.parametrize("angle", [0.0, 37.0, 100.0])
+def test_period_on_sinusoids(period, angle):
+    img = oriented_sinusoid(angle, period, noise=0.05)
+    f = ridges.mean_ridge_period(img, None, "fourier")
+    x = ridges.mean_ridge_period(img, None, "xsignature")
+    pm = ridges.ridge_period_map(img)
+    assert abs(f / period - 1) < 0.02, f
+    assert abs(x / period - 1) < 0.02, x
+    assert abs(np.nanmedian(pm) / period - 1) < 0.02
+
+
+@pytest.mark.parametrize("period", [6.0, 8.0, 10.0, 12.0])
+def test_period_on_curved_shaded_noisy_ridges(period):
+    """Whorl-like rings under shading and noise; the disk is off the ring centre."""
+    img = rings(period)
+    disk = (150.0, 150.0, 60.0)
+    for method in ("fourier", "xsignature"):
+        p = ridges.mean_ridge_period(img, None, method, region=disk)
+        assert abs(p / period - 1) < 0.03, (method, p)
+
+
+def test_period_region_as_mask_and_nan_when_empty():
+    img = oriented_sinusoid(10.0, 7.0)
+    region = np.zeros(img.shape, bool)
+    region[60:180, 80:240] = True
+    assert abs(ridges.mean_ridge_period(img, None, region=region) / 7.0 - 1) < 0.02
+    assert np.isnan(ridges.mean_ridge_period(img, np.zeros(img.shape, bool)))
+    with pytest.raises(ValueError):
+        ridges.mean_ridge_period(img, None, method="nope")
+
+
+def test_period_map_follows_a_chirp_and_spread():
+    yy, xx = np.mgrid[0:256, 0:512].astype(np.float64)
+    # local period grows linearly from 6 to 12 px along x
+    p0, p1 = 6.0, 12.0
+    k = (p1 - p0) / 512
+    phase = 2 * np.pi * np.log1p(k * xx / p0) / k
+    img = (0.5 + 0.4 * np.cos(phase)).astype(np.float32)
+    pm = ridges.ridge_period_map(img)
+    true = p0 + k * xx
+    inner = (slice(40, -40), slice(60, -60))
+    assert np.nanmedian(np.abs(pm[inner] / true[inner] - 1)) < 0.04
+    spread = ridges.period_spread(img)
+    e = int(round(2 * np.nanmedian(pm)))                      # period_spread's default erosion
+    true_cv = float(true[e:-e, e:-e].std() / true[e:-e, e:-e].mean())
+    assert abs(spread / true_cv - 1) < 0.15, (spread, true_cv)
+    assert ridges.period_spread(oriented_sinusoid(20.0, 9.0)) < 0.01
+
+
+def test_xsignature_block_grid():
+    img = oriented_sinusoid(70.0, 9.0)
+    per, (cx, cy) = ridges.xsignature_period(img, None, block_px=16, return_centres=True)
+    assert per.shape == (cy.size, cx.size)
+    assert abs(np.nanmedian(per) / 9.0 - 1) < 0.02
+
+
+def test_coarse_period_and_flat_image():
+    p, q = ridges.coarse_ridge_period(oriented_sinusoid(0.0, 11.0))
+    assert abs(p / 11.0 - 1) < 0.03 and q > 0.3
+    _, q_flat = ridges.coarse_ridge_period(np.random.default_rng(0).random((200, 200)).astype(np.float32))
+    assert q_flat < q
+
+
+@pytest.mark.benchmark
+def test_speed_640x480():
+    img = rings(9.0, shape=(480, 640), centre=(300, 200))
+    for fn in (lambda: ridges.orientation_field(img), lambda: ridges.ridge_period_map(img),
+               lambda: ridges.mean_ridge_period(img, None, region=(320, 240, 80)),
+               lambda: ridges.mean_ridge_period(img, None, "xsignature", region=(320, 240, 80))):
+        fn()
+        t = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t
+        print(f"{dt * 1e3:.1f} ms")
+        assert dt < 0.1
