@@ -69,7 +69,7 @@ class IntegrationConfig:
 
     method: Literal["two_path", "least_squares"] = "least_squares"
     start: Literal["min_gradient", "centroid"] = "min_gradient"
-    rtol: float = 1e-6                           # least squares: CG relative residual
+    rtol: float = 1e-4                           # least squares: CG relative residual
     maxiter: int = 200                           # least squares: CG iteration cap
 
 
@@ -79,8 +79,8 @@ class UnwarpConfig:
 
     nonparametric_iterations: int = 200          # relaxation iterations on the coarse grid
     nonparametric_neighbourhood: int = 2         # neighbour offsets up to this many px
-    nonparametric_coarse: int = 4                # coarse grid step (px) of the first relaxation
-    nonparametric_fine_iterations: int = 10      # relaxation iterations on the full grid
+    nonparametric_coarse: int = 8                # coarsest grid step (px); halved down to 1
+    nonparametric_fine_iterations: int = 3       # relaxation iterations on the full grid
     roll_deg: float | None = None                # rotate methods: None = estimate from the shape
     output_margin_px: int = 8                    # print px around the finger
     background: float = 1.0                      # print grey level outside the finger (white)

@@ -13,8 +13,9 @@ Two methods:
   path; a pixel that neither path reaches is filled from the least-squares solution.
 * ``"least_squares"`` — the masked Poisson problem min_z sum_edges (z_j - z_i - g_ij)^2 with
   trapezoid edge targets g_ij = (g_i + g_j) / 2 over all 4-neighbour edges inside the mask,
-  solved by conjugate gradients preconditioned with a geometric multigrid V-cycle (Galerkin
-  coarse operators, bilinear transfer), warm-started from the two-path depth. The additive
+  solved by conjugate gradients preconditioned with an aggregation multigrid V-cycle (exact
+  Galerkin coarse operators of 2x2 blocks, assembled directly), warm-started from the two-path
+  depth. The additive
   constant is fixed by a unit penalty on the start pixel, which leaves the least-squares
   solution unchanged except for that constant (depth exactly 0 at the start point).
 """
@@ -141,89 +142,114 @@ def _two_path(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int
 # ----------------------------------------------------------------------------- least squares
 
 
-def _laplacian_system(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, index: np.ndarray):
-    """Normal equations L z = D^T b of the trapezoid least-squares problem on mask pixels."""
-    n = int(mask.sum())
-    rows, cols, rhs_parts = [], [], []
-    b = np.zeros(n)
-    deg = np.zeros(n)
-    for axis, g in ((1, gx), (0, gy)):
-        if axis == 1:
-            e = mask[:, :-1] & mask[:, 1:]
-            i = index[:, :-1][e]
-            j = index[:, 1:][e]
-            t = 0.5 * (g[:, :-1][e] + g[:, 1:][e])
-        else:
-            e = mask[:-1, :] & mask[1:, :]
-            i = index[:-1, :][e]
-            j = index[1:, :][e]
-            t = 0.5 * (g[:-1, :][e] + g[1:, :][e])
-        # edge residual z_j - z_i - t ; D^T b: +t at j, -t at i
-        b += np.bincount(j, weights=t, minlength=n) - np.bincount(i, weights=t, minlength=n)
-        deg += np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
-        rows.append(i)
-        cols.append(j)
-    i = np.concatenate(rows)
-    j = np.concatenate(cols)
-    data = -np.ones(2 * i.size)
-    lap = sp.csr_matrix((np.concatenate([data, deg]),
-                         (np.concatenate([i, j, np.arange(n)]), np.concatenate([j, i, np.arange(n)]))),
-                        shape=(n, n))
-    return lap, b
+def _edge_targets(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray):
+    """Edge weights (1 inside, 0 else), and the normal-equation RHS D^T b on the full grid."""
+    ex = mask[:, :-1] & mask[:, 1:]
+    ey = mask[:-1, :] & mask[1:, :]
+    tx = np.where(ex, 0.5 * (gx[:, :-1] + gx[:, 1:]), 0.0)
+    ty = np.where(ey, 0.5 * (gy[:-1, :] + gy[1:, :]), 0.0)
+    rhs = np.zeros(mask.shape)
+    rhs[:, 1:] += tx      # edge residual z_j - z_i - t: +t at j (right / lower pixel), -t at i
+    rhs[:, :-1] -= tx
+    rhs[1:, :] += ty
+    rhs[:-1, :] -= ty
+    return ex.astype(np.float64), ey.astype(np.float64), rhs
 
 
-def _interp_1d(n_fine: int) -> sp.csr_matrix:
-    """Linear interpolation from a grid of ceil(n/2)+1 coarse nodes (spacing 2) to n fine nodes."""
-    n_coarse = n_fine // 2 + 1
-    f = np.arange(n_fine)
-    c0 = f // 2
-    odd = (f % 2).astype(float)
-    rows = np.concatenate([f, f])
-    cols = np.concatenate([c0, np.minimum(c0 + 1, n_coarse - 1)])
-    vals = np.concatenate([1.0 - 0.5 * odd, 0.5 * odd])
-    m = sp.csr_matrix((vals, (rows, cols)), shape=(n_fine, n_coarse))
-    m.eliminate_zeros()
-    return m
+def _grid_operator(wx: np.ndarray, wy: np.ndarray, extra: np.ndarray) -> tuple[sp.dia_matrix, np.ndarray]:
+    """Weighted grid Laplacian + diag(extra) on the whole (h, w) grid, as a 5-diagonal matrix.
+
+    wx (h, w-1): weight of edge (y, x)-(y, x+1); wy (h-1, w): of (y, x)-(y+1, x). Pixels with no
+    edges are decoupled by their ``extra`` diagonal. Returns (matrix, diagonal).
+    """
+    h, w = extra.shape
+    n = h * w
+    wxf = np.zeros((h, w))
+    wxf[:, :-1] = wx
+    wyf = np.zeros((h, w))
+    wyf[:-1, :] = wy
+    diag = extra.copy()
+    diag[:, :-1] += wx
+    diag[:, 1:] += wx
+    diag[:-1, :] += wy
+    diag[1:, :] += wy
+    wxf = wxf.ravel()
+    wyf = wyf.ravel()
+    data = np.zeros((5, n))
+    # dia convention: data[k, j] = A[j - offset_k, j]
+    data[0, :n - w] = -wyf[:n - w]          # offset -w: A[j + w, j] = edge (j, j + w)
+    data[1, :n - 1] = -wxf[:n - 1]          # offset -1: A[j + 1, j]
+    data[2] = diag.ravel()
+    data[3, 1:] = -wxf[:n - 1]              # offset +1: A[j - 1, j] = edge (j - 1, j)
+    data[4, w:] = -wyf[:n - w]              # offset +w
+    return sp.dia_matrix((data, [-w, -1, 0, 1, w]), shape=(n, n)), diag.ravel()
 
 
 class _Multigrid:
-    """Geometric multigrid V-cycle for a masked grid operator (Galerkin, bilinear transfer)."""
+    """Aggregation multigrid V-cycle on a grid (2x2 blocks, piecewise-constant transfer).
 
-    def __init__(self, a: sp.csr_matrix, mask: np.ndarray, min_size: int = 1500, sweeps: int = 2,
-                 omega: float = 0.85):
-        self.levels: list[tuple[sp.csr_matrix, np.ndarray, sp.csr_matrix | None]] = []
-        self.sweeps = sweeps
-        self.omega = omega
+    With piecewise-constant prolongation the Galerkin coarse operator P^T A P is again a grid
+    Laplacian whose edge weights count the fine edges between two blocks, plus the block sums of
+    the diagonal extras, so every level is assembled directly (no sparse products, no index
+    arrays). The coarse correction is over-relaxed by ``scale`` (the usual fix of unsmoothed
+    aggregation); symmetric damped-Jacobi smoothing keeps it a valid CG preconditioner.
+    """
+
+    def __init__(self, mask: np.ndarray, wx: np.ndarray, wy: np.ndarray, extra: np.ndarray,
+                 min_size: int = 600, omega: float = 0.8, scale: float = 1.6):
+        self.omega, self.scale = omega, scale
+        self.levels: list[tuple[sp.dia_matrix, np.ndarray, tuple[int, int], np.ndarray]] = []
         while True:
-            dinv = 1.0 / a.diagonal()
-            if a.shape[0] <= min_size or min(mask.shape) < 4:
-                self.levels.append((a, dinv, None))
+            h, w = extra.shape
+            a, diag = _grid_operator(wx, wy, extra)
+            if not self.levels:
+                self.fine = a
+            # the preconditioner runs in float32 (half the memory traffic; CG stays float64)
+            a = sp.dia_matrix((a.data.astype(np.float32), a.offsets), shape=a.shape)
+            self.levels.append((a, (1.0 / diag).astype(np.float32), (h, w), mask.ravel().astype(np.float32)))
+            if h * w <= min_size or min(h, w) < 4:
                 break
-            h, w = mask.shape
-            p_full = sp.kron(_interp_1d(h), _interp_1d(w), format="csr")
-            p = p_full[mask.ravel()]
-            used = np.asarray(p.getnnz(axis=0) > 0)
-            p = p[:, used].tocsr()
-            self.levels.append((a, dinv, p))
-            a = (p.T @ a @ p).tocsr()
-            mask = used.reshape(h // 2 + 1, w // 2 + 1)
-        a_c = self.levels[-1][0]
-        self.coarse = spla.splu((a_c + sp.identity(a_c.shape[0]) * 1e-10 * a_c.diagonal().mean()).tocsc())
+            hp, wp = h + h % 2, w + w % 2
+            mp = np.zeros((hp, wp), bool)
+            mp[:h, :w] = mask
+            wxp = np.zeros((hp, wp - 1))
+            wxp[:h, :w - 1] = wx
+            wyp = np.zeros((hp - 1, wp))
+            wyp[:h - 1, :w] = wy
+            ep = np.zeros((hp, wp))
+            ep[:h, :w] = np.where(mask, extra, 0.0)   # only active pixels are prolonged into
+            mask = mp.reshape(hp // 2, 2, wp // 2, 2).any(axis=(1, 3))
+            wx = (wxp[0::2, 1::2] + wxp[1::2, 1::2])[:, :wp // 2 - 1]
+            wy = (wyp[1::2, 0::2] + wyp[1::2, 1::2])[:hp // 2 - 1, :]
+            extra = ep.reshape(hp // 2, 2, wp // 2, 2).sum(axis=(1, 3)) + (~mask)
+        self.coarse = spla.splu(self.levels[-1][0].astype(np.float64).tocsc())
+
+    @staticmethod
+    def _restrict(r: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        rr = np.zeros((h + h % 2, w + w % 2), r.dtype)
+        rr[:h, :w] = r.reshape(h, w)
+        return (rr[0::2, 0::2] + rr[1::2, 0::2] + rr[0::2, 1::2] + rr[1::2, 1::2]).ravel()
+
+    @staticmethod
+    def _prolong(e: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        hc, wc = (h + 1) // 2, (w + 1) // 2
+        big = np.repeat(np.repeat(e.reshape(hc, wc), 2, axis=0), 2, axis=1)
+        return big[:h, :w].ravel()
 
     def _cycle(self, level: int, r: np.ndarray) -> np.ndarray:
-        a, dinv, p = self.levels[level]
-        if p is None:
-            return self.coarse.solve(r)
-        x = self.omega * dinv * r
-        for _ in range(self.sweeps - 1):
-            x += self.omega * dinv * (r - a @ x)
-        x += p @ self._cycle(level + 1, p.T @ (r - a @ x))
-        for _ in range(self.sweeps):
-            x += self.omega * dinv * (r - a @ x)
+        a, dinv, shape, active = self.levels[level]
+        if level == len(self.levels) - 1:
+            return self.coarse.solve(r.astype(np.float64)).astype(np.float32)
+        x = np.float32(self.omega) * dinv * r
+        rc = self._restrict((r - a @ x) * active, shape)
+        x += (self.scale * self._prolong(self._cycle(level + 1, rc), shape)) * active
+        x += np.float32(self.omega) * dinv * (r - a @ x)
         return x
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
-        return self._cycle(0, r)
+        return self._cycle(0, r.astype(np.float32)).astype(np.float64)
 
 
 def _pcg(a: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, precond, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
@@ -250,37 +276,43 @@ def _pcg(a: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, precond, rtol: float, 
 
 def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int, int],
                    x0: np.ndarray | None, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
-    index = np.full(mask.shape, -1, dtype=np.int64)
-    index[mask] = np.arange(int(mask.sum()))
-    lap, b = _laplacian_system(gx, gy, mask, index)
+    # work on the bounding box of the mask; pixels outside the mask are decoupled unknowns
+    # (no edges, unit diagonal, zero right-hand side), so they stay 0 and cost one multiply
+    rows = np.flatnonzero(mask.any(1))
+    cols = np.flatnonzero(mask.any(0))
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    m = mask[box]
+    sx, sy = start[0] - cols[0], start[1] - rows[0]
+    wx, wy, b = _edge_targets(gx[box], gy[box], m)
     # one unit penalty per connected component fixes its constant (the start pixel for its own)
-    labels, n_comp = ndi.label(mask)
-    anchors = [index[start[1], start[0]]]
+    labels, n_comp = ndi.label(m)
+    extra = (~m).astype(np.float64)
+    extra[sy, sx] = 1.0
+    anchors_yx = [(sy, sx)]
     if n_comp > 1:
-        start_label = labels[start[1], start[0]]
-        for lab in range(1, n_comp + 1):
+        start_label = labels[sy, sx]
+        first = ndi.minimum_position(labels, labels, index=np.arange(1, n_comp + 1))
+        for lab, pos in zip(range(1, n_comp + 1), first):
             if lab != start_label:
-                anchors.append(int(index[labels == lab][0]))
-    diag = np.zeros(lap.shape[0])
-    diag[anchors] = 1.0
-    a = (lap + sp.diags(diag)).tocsr()
-    mg = _Multigrid(a, mask)
-    guess = np.zeros(lap.shape[0]) if x0 is None else np.nan_to_num(x0[mask])
-    z, iters = _pcg(a, b, guess, mg, rtol, maxiter)
-    if n_comp > 1:  # exact zero at every component's anchor (CG leaves ~rtol there)
-        comp = labels[mask]
-        offsets = np.zeros(n_comp + 1)
-        offsets[comp[anchors]] = z[anchors]
-        z -= offsets[comp]
-    else:
-        z -= z[anchors[0]]
+                extra[pos] = 1.0
+                anchors_yx.append(pos)
+    mg = _Multigrid(m, wx, wy, extra)
+    a = mg.fine
+    guess = np.zeros(m.size) if x0 is None else np.where(m, np.nan_to_num(x0[box]), 0.0).ravel()
+    z, iters = _pcg(a, b.ravel(), guess, mg, rtol, maxiter)
+    zf = z.reshape(m.shape)
+    # exact zero at every component's anchor (CG leaves ~rtol there)
+    offsets = np.zeros(n_comp + 1)
+    for yx in anchors_yx:
+        offsets[labels[yx]] = zf[yx]
+    zf = zf - offsets[labels]
     depth = np.full(mask.shape, np.nan)
-    depth[mask] = z
+    depth[box] = np.where(m, zf, np.nan)
     return depth, iters
 
 
 def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method = "least_squares",
-              start: tuple[int, int] | None = None, rtol: float = 1e-6, maxiter: int = 200) -> Integration:
+              start: tuple[int, int] | None = None, rtol: float = 1e-4, maxiter: int = 200) -> Integration:
     """Integrate a gradient field into depth.
 
     Parameters

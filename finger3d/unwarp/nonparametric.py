@@ -7,8 +7,9 @@ the print (mm), over neighbourhoods N(i) of offsets up to ``radius`` px (Chebysh
 unordered pair counts once.
 
 Solver: the map starts from the ellipsoidal (Algorithm 3) map; it is relaxed first on a grid
-``coarse`` times coarser (so that one iteration moves information ``coarse`` px), then the
-displacement is upsampled bilinearly and relaxed on the full grid. Each iteration is a Jacobi
+``coarse`` times coarser (so that one iteration moves information ``coarse`` px), then on
+grids twice finer in turn, the displacement upsampled bilinearly between levels, and last on the
+full grid. Each iteration is a Jacobi
 stress-majorisation (Guttman / SMACOF) update, p_i <- mean_j [p_j + r_ij (p_i - p_j) / d_ij],
 vectorised with array shifts: it never increases E for a Gauss-Seidel order and in practice
 decreases it monotonically here; damping 0.5 keeps the Jacobi version stable.
@@ -95,33 +96,56 @@ def surface_points(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.stack([xx * PIXEL_MM, yy * PIXEL_MM, z])
 
 
+def _upsample(d: np.ndarray, mask_c: np.ndarray, factor: int, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear upsampling of a coarse (2, hc, wc) field sampled at every ``factor``-th pixel."""
+    dc = _extend(d, mask_c).astype(np.float32)
+    h, w = shape
+    gx = np.broadcast_to((np.arange(w, dtype=np.float32) / factor)[None, :], (h, w))
+    gy = np.broadcast_to((np.arange(h, dtype=np.float32) / factor)[:, None], (h, w))
+    gx, gy = np.ascontiguousarray(gx), np.ascontiguousarray(gy)
+    return np.stack([cv2.remap(dc[k], gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                     for k in range(2)]).astype(np.float64)
+
+
+def _run(model: _Stress, p: np.ndarray, iterations: int, momentum: float) -> np.ndarray:
+    prev = p
+    for _ in range(iterations):
+        new = model.step(p)
+        if momentum:
+            new = np.where(model.mask, new + momentum * (p - prev), new)
+        prev, p = p, new
+    return p
+
+
 def relax(u_mm: np.ndarray, v_mm: np.ndarray, depth: np.ndarray, mask: np.ndarray, radius: int = 2,
-          coarse: int = 4, iterations: int = 200, fine_iterations: int = 10
+          coarse: int = 8, iterations: int = 200, fine_iterations: int = 3, momentum: float = 0.8
           ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Minimise E from the initial dense map (u_mm, v_mm); returns (u, v, E_final, E_initial).
 
-    depth: (H, W) mm. E in mm^2 on the full grid with neighbourhood ``radius``.
+    Coarse to fine: grids of step ``coarse``, coarse/2, ..., 2 (``iterations`` on the coarsest,
+    a quarter as many on each finer one, at least ``fine_iterations``), then ``fine_iterations``
+    on the full grid; each level starts from the upsampled displacement of the previous one.
+    Heavy-ball ``momentum`` speeds up the Jacobi updates. depth: (H, W) mm. E in mm^2 on the
+    full grid with neighbourhood ``radius``.
     """
     pts = surface_points(depth, mask)
     p0 = np.stack([u_mm, v_mm]).astype(np.float64)
     fine = _Stress(pts, mask, radius)
     e0 = fine.energy(p0)
     disp = np.zeros_like(p0)
-    if coarse > 1 and iterations > 0:
-        mc = mask[::coarse, ::coarse]
-        coarse_model = _Stress(pts[:, ::coarse, ::coarse], mc, radius)
-        pc0 = p0[:, ::coarse, ::coarse].copy()
-        pc = pc0.copy()
-        for _ in range(iterations):
-            pc = coarse_model.step(pc)
-        dc = _extend(pc - pc0, mc).astype(np.float32)
-        h, w = mask.shape
-        gx = (np.arange(w, dtype=np.float32) / coarse)[None, :].repeat(h, 0)
-        gy = (np.arange(h, dtype=np.float32) / coarse)[:, None].repeat(w, 1)
-        disp = np.stack([cv2.remap(dc[k], gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                         for k in range(2)]).astype(np.float64)
-    p = p0 + disp
-    for _ in range(fine_iterations):
-        p = fine.step(p)
+    factors = []
+    f = max(1, int(coarse))
+    while f > 1:
+        factors.append(f)
+        f //= 2
+    n_it = int(iterations)
+    for f in factors:
+        mc = mask[::f, ::f]
+        model = _Stress(pts[:, ::f, ::f], mc, radius)
+        start = p0[:, ::f, ::f] + disp[:, ::f, ::f]
+        pc = _run(model, start, max(n_it, fine_iterations), momentum)
+        disp = _upsample(pc - p0[:, ::f, ::f], mc, f, mask.shape)
+        n_it //= 4
+    p = _run(fine, p0 + disp, fine_iterations, momentum)
     p = p0 + _extend(p - p0, mask)
     return p[0], p[1], fine.energy(p), e0

@@ -24,7 +24,7 @@ from .maps import make_monotone
 
 
 def estimate_roll(depth: np.ndarray, mask: np.ndarray, central_fraction: float = 0.6,
-                  min_pixels: int = 20, min_elongation: float = 0.05) -> float:
+                  min_pixels: int = 20, min_elongation: float = 0.05, arc_weight: bool = True) -> float:
     """Roll of the finger (deg) from per-row conic fits of the visible cross-section.
 
     Positive roll: the pad faces towards -X (the camera sees more of the finger's +X side);
@@ -59,10 +59,14 @@ def estimate_roll(depth: np.ndarray, mask: np.ndarray, central_fraction: float =
     xc /= s[ry]
     zc /= s[ry]
     phi = np.stack([xc * xc, xc * zc, zc * zc, xc, zc, np.ones_like(xc)], 1)  # (N, 6)
+    # weight each pixel by the arc length it covers, so the steep flanks count as much as the
+    # flat pad (pixels sample x uniformly, not the curve)
+    slope = np.gradient(np.where(m, depth, np.nan), axis=1)[ry, rx] / PIXEL_MM
+    arc = np.sqrt(1.0 + np.nan_to_num(slope, nan=0.0) ** 2) if arc_weight else np.ones_like(xc)
     scatter = np.zeros((h, 6, 6))
     for i in range(6):
         for j in range(i, 6):
-            sij = np.bincount(ry, phi[:, i] * phi[:, j], h)
+            sij = np.bincount(ry, arc * phi[:, i] * phi[:, j], h)
             scatter[:, i, j] = sij
             scatter[:, j, i] = sij
     scatter = scatter[ok]

@@ -1,0 +1,321 @@
+"""Benchmark and accuracy report of the geometric core (integration, unwarping, shape from silhouette).
+
+Usage::
+
+    nice -n 10 .venv/bin/python tools/bench_geometry.py [--runs 5] [--samples assets/samples]
+        [--sections timing,synth,sfs,ds1] [--figure docs/figures/ds1_silhouette_depth.png]
+
+Every timing is the median of ``--runs`` runs, as CPU time of this process (``time.process_time``,
+one thread: OpenCV is set to one thread) and as wall time; the CPU figure is the one-core cost
+on a shared machine. Accuracy figures:
+
+* integration with the *true* gradient: depth RMSE (mm) on the whole mask and without a 3 px
+  margin, two_path and least_squares, on a 640x480 analytic ellipsoid and on the synthetic
+  samples (in the preprocessed frame);
+* unwarping vs the generator's exact (u, v): RMS position error (mm) after the best similarity
+  fit, per method and per pose, and the period spread (coefficient of variation of the local
+  ridge period) of each print;
+* shape from silhouette on the synthetic three-view sets: depth RMSE (mm) per view vs truth;
+* ds1 (real, three cameras): SfS depth figure, and the period spread raw vs unwarped with the SfS
+  gradient of each view.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")       # one core (before numpy / scipy load)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import glob
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.ndimage as ndi
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from finger3d.surface.integrate import integrate  # noqa: E402
+from finger3d.surface.silhouette import shape_from_silhouette  # noqa: E402
+from finger3d.units import PIXEL_MM, PRINT_PIXEL_MM  # noqa: E402
+from finger3d.unwarp import METHODS, unwarp  # noqa: E402
+
+DS1_PIXEL_MM = 1.16 * 0.5 / 9.1  # ds1 raw px ~1.16 device px, device period 9.1 px = 0.5 mm
+
+
+def timed(fn, runs: int):
+    """(median CPU s, median wall s, last result)."""
+    cpu, wall, out = [], [], None
+    for _ in range(runs):
+        c0, w0 = time.process_time(), time.perf_counter()
+        out = fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return float(np.median(cpu)), float(np.median(wall)), out
+
+
+def similarity_rms_mm(u, v, ut, vt, valid) -> float:
+    from surface_helpers import similarity_rms_mm as f
+
+    return f(u, v, ut, vt, valid)
+
+
+def rmse(a, b, region) -> float:
+    e = (a - b)[region]
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
+
+
+# ------------------------------------------------------------------------------ sections
+
+def section_timing(runs: int) -> None:
+    from surface_helpers import cylinder, ellipsoid
+
+    print("== timing and integration accuracy, 640x480 analytic ellipsoid (true gradient) ==")
+    s = ellipsoid()
+    no_margin = ndi.binary_erosion(s.mask, iterations=3)
+    for method in ("two_path", "least_squares"):
+        cpu, wall, r = timed(lambda: integrate(s.gradient[0], s.gradient[1], s.mask, method), runs)
+        truth = s.depth - s.depth[r.start_xy[1], r.start_xy[0]]
+        print(f"integrate {method:14s} whole {rmse(r.depth, truth, s.mask):.5f} mm  "
+              f"no-margin {rmse(r.depth, truth, no_margin):.5f} mm  cpu {cpu * 1e3:.1f} ms  "
+              f"wall {wall * 1e3:.1f} ms  CG iterations {r.iterations}")
+    c = cylinder()
+    img = np.random.default_rng(0).random(c.mask.shape).astype(np.float32)
+    from finger3d.config import UnwarpConfig
+
+    cfg = UnwarpConfig()
+    start = (240, 320)
+    for method in METHODS:
+        n = runs if method != "nonparametric" else max(1, min(runs, 3))
+        cpu, wall, r = timed(lambda: unwarp(img, c.gradient, c.mask, method, cfg, depth=c.depth,
+                                            start=start), n)
+        extra = f"  energy {r.energy_initial:.4f} -> {r.energy:.4f} mm^2" if r.energy is not None else ""
+        print(f"unwarp {method:14s} (cylinder 640x480, maps + remap) cpu {cpu * 1e3:.1f} ms  "
+              f"wall {wall * 1e3:.1f} ms  print {r.image.shape}{extra}")
+
+
+def load_samples(folder: Path) -> dict[tuple[str, str], dict[str, tuple[np.ndarray, object]]]:
+    """{(finger, capture): {view: (image uint8, GroundTruth)}} from a samples folder."""
+    from finger3d.synth.truth import load_truth
+
+    sets: dict = {}
+    for npz in sorted(glob.glob(str(folder / "*_c*_*.npz"))):
+        stem = Path(npz).stem
+        finger, cap, view = stem.split("_")
+        png = Path(npz).with_suffix(".png")
+        if view not in ("front", "left", "right") or not png.exists():
+            continue
+        img = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+        sets.setdefault((finger, cap), {})[view] = (img, load_truth(npz))
+    return sets
+
+
+def to_prep_frame(img: np.ndarray, truth) -> tuple:
+    """Preprocess the image; truth maps (and uv) in the preprocessed frame."""
+    from finger3d.groundtruth import truth_to_preprocessed
+    from finger3d.preprocess import preprocess, to_preprocessed
+
+    prep = preprocess(img.astype(np.float32) / 255.0)
+    t = truth_to_preprocessed(truth, prep)
+    uv = np.stack([to_preprocessed(np.where(truth.mask, truth.uv[k], np.nan).astype(np.float32),
+                                   prep.transform, prep.shape) for k in range(2)])
+    valid = t["valid"] & np.isfinite(uv).all(0)
+    return prep, t, uv, valid
+
+
+def section_synth(folder: Path, runs: int) -> None:
+    from finger3d.ridges import period_spread
+
+    sets = load_samples(folder)
+    print(f"== synthetic samples in {folder}: {sum(len(v) for v in sets.values())} views ==")
+    table: dict[tuple[str, str], list[float]] = {}
+    spread: dict[tuple[str, str], list[float]] = {}
+    ints: dict[str, list[tuple[float, float]]] = {"two_path": [], "least_squares": []}
+    np_stats = []
+    for (finger, cap), views in sets.items():
+        for view, (img, truth) in views.items():
+            prep, t, uv, valid = to_prep_frame(img, truth)
+            g = t["gradient"]
+            no_margin = ndi.binary_erosion(valid, iterations=3)
+            for method in ints:
+                r = integrate(g[0], g[1], valid, method)
+                tz = t["depth"] - t["depth"][r.start_xy[1], r.start_xy[0]]
+                ints[method].append((rmse(r.depth, tz, valid), rmse(r.depth, tz, no_margin)))
+            pose = "front" if view == "front" else "side"
+            line = []
+            for method in METHODS:
+                r = unwarp(prep.image, g, valid, method, depth=t["depth"])
+                ok = valid & np.isfinite(r.u)
+                e = similarity_rms_mm(r.u, r.v, uv[0], uv[1], ok)
+                ps = period_spread(r.image, r.mask)
+                table.setdefault((method, pose), []).append(e)
+                spread.setdefault((method, pose), []).append(ps)
+                line.append(f"{method}={e:.3f}")
+                if method == "nonparametric":
+                    np_stats.append((r.seconds, r.energy_initial, r.energy))
+            roll = truth.meta.get("pose", {}).get("roll_deg")
+            print(f"{finger} {cap} {view:5s} (roll {roll:+.1f}) uv RMS mm: " + " ".join(line))
+    for method in ints:
+        a = np.array(ints[method])
+        print(f"integrate {method:14s} true gradient, preprocessed frame, median over views: "
+              f"whole {np.median(a[:, 0]):.5f} mm  no-margin {np.median(a[:, 1]):.5f} mm  "
+              f"(max {a[:, 0].max():.5f} / {a[:, 1].max():.5f})")
+    print("unwarp accuracy: median RMS position error (mm) after a similarity fit vs true uv")
+    for pose in ("front", "side"):
+        print(f"  {pose:5s} " + "  ".join(f"{m}={np.median(table[(m, pose)]):.3f}"
+                                         for m in METHODS if (m, pose) in table))
+    print("period spread (CV of the local ridge period), median")
+    for pose in ("front", "side"):
+        print(f"  {pose:5s} " + "  ".join(f"{m}={np.median(spread[(m, pose)]):.4f}"
+                                         for m in METHODS if (m, pose) in spread))
+    if np_stats:
+        a = np.array(np_stats)
+        print(f"nonparametric: median wall {np.median(a[:, 0]):.2f} s, energy "
+              f"{np.median(a[:, 1]):.2f} -> {np.median(a[:, 2]):.2f} mm^2 (median over views)")
+
+
+def _upright(img: np.ndarray, tip: str) -> np.ndarray:
+    return {"up": img, "left": np.rot90(img, -1), "right": np.rot90(img, 1), "down": img[::-1, ::-1]}[tip]
+
+
+def section_sfs(folder: Path) -> None:
+    """SfS on synthetic three-view sets in the image frame (true masks, tip up)."""
+    sets = load_samples(folder)
+    print("== shape from silhouette on synthetic three-view sets (true masks, image frame) ==")
+    errs = {"front": [], "right": [], "left": []}
+    for (finger, cap), views in sets.items():
+        if not all(v in views for v in ("front", "left", "right")):
+            continue
+        tr = {v: views[v][1] for v in views}
+        mm_px = float(np.mean([tr[v].meta["mm_per_px_at_pad"] for v in tr]))
+        # undo the in-plane yaw (same for the three views) so that the finger axis is vertical
+        yaw = float(tr["front"].meta["pose"]["yaw_deg"])
+        h, w = tr["front"].mask.shape
+        rot = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), -yaw, 1.0)
+
+        def up(a, nearest=False):
+            return cv2.warpAffine(a, rot, (w, h), flags=cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+                                  borderValue=np.nan if not nearest else 0)
+
+        masks = {v: up(tr[v].mask.astype(np.uint8), True).astype(bool) for v in tr}
+        shape = shape_from_silhouette(masks["front"], masks["right"], masks["left"], pixel_mm=mm_px)
+        line = []
+        for v, est in (("front", shape.depth_front), ("right", shape.depth_right), ("left", shape.depth_left)):
+            truth = up(np.where(tr[v].mask, tr[v].depth, np.nan).astype(np.float32))
+            both = np.isfinite(truth) & np.isfinite(est) & ndi.binary_erosion(masks[v], iterations=3)
+            est_z = est - np.nanmedian((est - truth)[both])   # same zero: align the medians
+            e = rmse(est_z, truth, both)
+            errs[v].append(e)
+            line.append(f"{v}={e:.3f}")
+        print(f"{finger} {cap} SfS depth RMSE mm: " + " ".join(line))
+    for v, e in errs.items():
+        if e:
+            print(f"  median {v}: {np.median(e):.3f} mm")
+
+
+def _ds1_sets(folder: Path) -> dict[str, dict[int, np.ndarray]]:
+    sets: dict[str, dict[int, np.ndarray]] = {}
+    for p in sorted(glob.glob(str(folder / "*_*_*_[012].png"))):
+        stem = Path(p).stem
+        key, view = stem.rsplit("_", 1)
+        sets.setdefault(key, {})[int(view)] = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
+    return {k: v for k, v in sets.items() if len(v) == 3}
+
+
+def section_ds1(folder: Path, figure: Path | None) -> None:
+    """SfS on the ds1 raw views (tip left -> rotated up) and the period spread raw vs unwarped."""
+    from finger3d.config import PreprocessConfig
+    from finger3d.preprocess import preprocess, segment_finger, to_preprocessed
+    from finger3d.ridges import period_spread
+
+    sets = _ds1_sets(folder)
+    print(f"== ds1: {len(sets)} three-view sets in {folder} (view 1 taken as 'right') ==")
+    cfg = PreprocessConfig()
+    fig_rows = []
+    spreads = {m: [] for m in ("raw", "ellipsoidal", "cylindrical", "rotate+unwarp")}
+    for key, views in sets.items():
+        ups = {k: np.ascontiguousarray(_upright(v, "left")) for k, v in views.items()}
+        masks = {k: segment_finger(v.astype(np.float32) / 255.0, cfg)[0] for k, v in ups.items()}
+        shape = shape_from_silhouette(masks[0], masks[1], masks[2], pixel_mm=DS1_PIXEL_MM)
+        depths = {0: shape.depth_front, 1: shape.depth_right, 2: shape.depth_left}
+        fig_rows.append((key, ups, depths))
+        b_over_a = np.nanmedian(shape.b / shape.a)
+        print(f"{key}: median b/a {b_over_a:.2f}, median a {np.nanmedian(shape.a):.2f} mm, "
+              f"axis x {shape.axis_x_mm:.1f} mm")
+        for k in (0, 1, 2):
+            try:
+                prep = preprocess(ups[k].astype(np.float32) / 255.0)
+            except Exception as exc:  # noqa: BLE001 - report and go on
+                print(f"  view {k}: preprocess failed: {exc}")
+                continue
+            d = to_preprocessed(np.where(np.isfinite(depths[k]), depths[k], np.nan).astype(np.float32),
+                                prep.transform, prep.shape)
+            m = prep.mask & np.isfinite(d)
+            m = ndi.binary_erosion(m, iterations=2)
+            dd = np.where(m, d, np.nan)
+            gy, gx = np.gradient(np.where(np.isfinite(dd), dd, 0.0))
+            valid = m & ndi.binary_erosion(m, iterations=1)
+            g = np.stack([np.where(valid, gx, np.nan), np.where(valid, gy, np.nan)]).astype(np.float32)
+            line = []
+            for method in spreads:
+                r = unwarp(prep.image, g, valid, method, depth=dd)
+                ps = period_spread(r.image, r.mask)
+                spreads[method].append(ps)
+                line.append(f"{method}={ps:.4f}")
+            print(f"  view {k} period spread: " + " ".join(line))
+    for method, v in spreads.items():
+        if v:
+            print(f"ds1 period spread median {method}: {np.median(v):.4f} (n={len(v)})")
+    if figure is not None and fig_rows:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        n = min(3, len(fig_rows))
+        fig, axes = plt.subplots(n, 6, figsize=(15, 3.2 * n), squeeze=False)
+        for i, (key, ups, depths) in enumerate(fig_rows[:n]):
+            for k in range(3):
+                axes[i, 2 * k].imshow(ups[k], cmap="gray")
+                axes[i, 2 * k].set_title(f"{key} view {k}")
+                im = axes[i, 2 * k + 1].imshow(depths[k], cmap="viridis")
+                axes[i, 2 * k + 1].set_title("SfS depth (mm)")
+                fig.colorbar(im, ax=axes[i, 2 * k + 1], fraction=0.046)
+        for a in axes.ravel():
+            a.set_xticks([])
+            a.set_yticks([])
+        fig.tight_layout()
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(figure, dpi=80)
+        print(f"figure written: {figure}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--samples", type=Path, default=ROOT / "assets" / "samples")
+    ap.add_argument("--ds1", type=Path, default=ROOT / "assets" / "real" / "ds1" / "raw")
+    ap.add_argument("--sections", default="timing,synth,sfs,ds1")
+    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "ds1_silhouette_depth.png")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    sections = set(args.sections.split(","))
+    if "timing" in sections:
+        section_timing(args.runs)
+    if "synth" in sections:
+        section_synth(args.samples, args.runs)
+    if "sfs" in sections:
+        section_sfs(args.samples)
+    if "ds1" in sections:
+        section_ds1(args.ds1, args.figure)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
