@@ -8,6 +8,7 @@ import io as _io
 import json
 import os
 import tempfile
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -30,9 +31,14 @@ def as_float_image(image: np.ndarray, name: str | None = None) -> np.ndarray:
     on RGB order.
     """
     arr = np.asarray(image)
+    if arr.dtype.kind not in "biuf":  # bool, signed / unsigned integer, float
+        raise ImageDecodeError(f"unsupported pixel type {arr.dtype}", name)
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise ImageDecodeError("image contains NaN or infinite values", name)
     if arr.ndim == 3 and arr.shape[2] in (3, 4):
-        rgb = arr[..., :3].astype(np.float32)
-        arr = rgb @ np.array([0.299, 0.587, 0.114], np.float32)
+        with np.errstate(all="ignore"):  # float64 beyond float32 -> inf, refused below
+            rgb = arr[..., :3].astype(np.float32)
+            arr = rgb @ np.array([0.299, 0.587, 0.114], np.float32)
         src_dtype = np.asarray(image).dtype
     elif arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[..., 0]
@@ -46,9 +52,10 @@ def as_float_image(image: np.ndarray, name: str | None = None) -> np.ndarray:
     elif np.issubdtype(src_dtype, np.integer):
         out = arr.astype(np.float32) / float(np.iinfo(src_dtype).max)
     elif np.issubdtype(src_dtype, np.floating):
-        out = arr.astype(np.float32)
-        if not np.all(np.isfinite(out)):
-            raise ImageDecodeError("image contains NaN or infinite values", name)
+        with np.errstate(over="ignore"):
+            out = arr.astype(np.float32)
+        if not np.all(np.isfinite(out)):  # float64 beyond the float32 range
+            raise ImageDecodeError("image values exceed the float32 range", name)
         if out.size and out.max() > 1.0:
             out = out / 255.0
     else:
@@ -87,7 +94,8 @@ def decode_image(data: bytes, name: str | None = None,
         raise ImageDecodeError("file is empty", name)
     Image.MAX_IMAGE_PIXELS = None  # our own limit applies below, before decoding the pixels
     try:
-        with Image.open(_io.BytesIO(data)) as im:
+        with warnings.catch_warnings(), Image.open(_io.BytesIO(data)) as im:
+            warnings.simplefilter("ignore")  # PIL warns about corrupt metadata; we fail or not
             check_image_size((im.height, im.width), name, max_megapixels)
             im.load()
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):

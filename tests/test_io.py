@@ -136,3 +136,15 @@ def test_unwritable_output_folder(tmp_path):
         check_writable_dir(blocker / "sub")
     with pytest.raises(OutputError):
         write_bytes_atomic(blocker / "sub" / "a.bin", b"x")
+
+
+def test_huge_float_values_are_refused_without_warnings():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for a in (np.full((70, 70), 1e300), np.full((70, 70, 3), 1e300), np.full((70, 70), np.inf)):
+            with pytest.raises(ImageDecodeError):
+                as_float_image(a)
+        with pytest.raises(ImageDecodeError, match="unsupported pixel type"):
+            as_float_image(np.zeros((70, 70), np.complex64))
