@@ -332,7 +332,10 @@ def _stage(stage: str, name: str | None, timings: dict | None) -> Iterator[None]
     t0 = time.perf_counter()
     try:
         yield
-    except Finger3DError:
+    except Finger3DError as err:
+        if err.path is None and name is not None:  # stages see arrays: name the file here
+            err.path = str(name)
+            err.args = (f"{name}: {err.args[0]}",) + tuple(err.args[1:])
         raise
     except MemoryError:
         raise ProcessingError(f"{stage}: out of memory", name) from None

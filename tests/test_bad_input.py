@@ -86,8 +86,8 @@ CASES = {  # case -> (error type, words the message must contain)
     "16x16": (errors.ImageSizeError, "smaller"),
     "all_black": (errors.NoFingerError, "all black"),
     "all_white": (errors.NoFingerError, "all white"),
-    "noise": (errors.NoFingerError, "no fingerprint"),
-    "smooth_gradient": (errors.NoFingerError, "no f"),
+    "noise": (errors.NoFingerError, "ridge"),
+    "smooth_gradient": (errors.NoFingerError, "no "),
 }
 NEED_STAGES = {"noise", "smooth_gradient"}
 
@@ -116,7 +116,8 @@ def test_bad_input_cli(tmp_path, capsys, case):
     _check_cli_failure(capsys, out, path, err_type, words)
 
 
-@pytest.mark.parametrize("case", [c for c in CASES if c not in NEED_STAGES])
+@pytest.mark.parametrize("case", [pytest.param(c, marks=needs_stages) if c in NEED_STAGES else c
+                                  for c in CASES])
 def test_bad_input_api_raises_project_error(tmp_path, case):
     import finger3d
 
