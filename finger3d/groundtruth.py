@@ -98,3 +98,22 @@ def truth_to_preprocessed(truth: Any, prep: Any) -> dict[str, np.ndarray]:
     }
     out["slope"] = (out["gradient"] / PIXEL_MM).astype(np.float32)
     return out
+
+
+def load_truth_file(path) -> Any:
+    """``finger3d.synth.load_truth``, also reading files from earlier generator versions (which
+    stored ``meta_json`` as a 1-element array)."""
+    import json
+
+    from .synth import load_truth
+
+    try:
+        return load_truth(path)
+    except (ValueError, KeyError):
+        from .synth import GroundTruth
+
+        with np.load(path, allow_pickle=False) as z:
+            meta = z["meta_json"]
+            meta = json.loads(str(meta.reshape(-1)[0]))
+            maps = {k: z[k].astype(np.float32) for k in z.files if k not in ("mask", "meta_json")}
+            return GroundTruth(mask=z["mask"].astype(bool), meta=meta, **maps)

@@ -38,7 +38,7 @@ class ModelSpec:
     """Architecture hyper-parameters (stored in the weights file)."""
 
     variant: Variant = "ours"
-    widths: tuple[int, int, int] = (12, 24, 48)   # feature channels at 1, 1/2, 1/4 resolution
+    widths: tuple[int, int, int] = (8, 16, 32)    # feature channels at 1, 1/2, 1/4 resolution
     head: int = 48                                # channels of each block at 1/8
     grad_dilations: tuple[int, int, int] = (1, 2, 4)  # gradient block (larger receptive field)
     n_orientations: int = N_ORIENTATIONS

@@ -38,10 +38,10 @@ class TrainConfig:
     data: str                          # dataset folder (synth manifest.csv, or images + depth)
     out: str                           # run folder: checkpoint.pt, log.csv, log.png, gradnet.pt
     variant: str = "ours"
-    widths: tuple[int, int, int] = (16, 32, 64)
-    head: int = 64
+    widths: tuple[int, int, int] = (8, 16, 32)
+    head: int = 48
     seed: int = 0
-    patch: int = 192                   # preprocessed px (multiple of 8)
+    patch: int = 160                   # preprocessed px (multiple of 8)
     batch_size: int = 8
     steps_per_epoch: int = 100
     epochs_front: int = 8              # stage 1: front poses only
@@ -52,7 +52,7 @@ class TrainConfig:
     val_fraction: float = 0.1          # fingers held out of training for the per-epoch check
     max_minutes: float | None = None   # stop (and save) when the wall time exceeds this
     plot: bool = True                  # write train_log.png after every epoch
-    loss: LossConfig = field(default_factory=LossConfig)
+    loss: LossConfig = field(default_factory=lambda: LossConfig(sigma=2.0))
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -66,11 +66,13 @@ def _cache_key(path: str, extra: str) -> str:
 
 
 def prepare_dataset(folder: str | Path, cache: str | Path | None = None,
-                    progress: bool = True) -> list[Sample]:
+                    progress: bool = True, loaded: dict[str, Sample] | None = None
+                    ) -> list[Sample]:
     """Preprocess every capture of ``folder`` once (cached as npz under ``cache``).
 
     A folder with ``manifest.csv`` is read as synthetic data (labels from the exact truth);
-    otherwise it is read as photos with depth maps (labels the paper's way).
+    otherwise it is read as photos with depth maps (labels the paper's way). ``loaded`` (cache
+    path -> Sample) is reused and updated, so a repeated call only reads new captures.
     """
     from tqdm import tqdm
 
@@ -79,6 +81,7 @@ def prepare_dataset(folder: str | Path, cache: str | Path | None = None,
         raise InputNotFoundError("training data folder not found", folder)
     cache = Path(cache) if cache is not None else folder / ".gradnet-cache"
     cache.mkdir(parents=True, exist_ok=True)
+    loaded = {} if loaded is None else loaded
     synthetic = (folder / "manifest.csv").exists()
     items = synthetic_items(folder) if synthetic else depth_items(folder)
     if not items:
@@ -87,40 +90,54 @@ def prepare_dataset(folder: str | Path, cache: str | Path | None = None,
     samples = []
     for it in tqdm(items, desc="preparing", disable=not progress, unit="img"):
         src = it.get("truth") or it.get("depth")
+        if not Path(src).exists():
+            continue
         key = _cache_key(src, f"{Path(src).stat().st_mtime_ns}")
         cpath = cache / f"{Path(it['image']).stem}-{key}.npz"
+        if str(cpath) in loaded:
+            samples.append(loaded[str(cpath)])
+            continue
         if cpath.exists():
-            samples.append(Sample.load(cpath))
-            continue
-        from ..io import load_image
+            s = Sample.load(cpath)
+        else:
+            from ..io import read_image
 
-        image = load_image(it["image"])
-        meta = {"view": it.get("view", "front"), "finger": it.get("finger", ""),
-                "capture": it.get("capture", ""), "image": Path(it["image"]).name}
-        try:
-            if synthetic:
-                from ..synth import load_truth
+            image = read_image(it["image"])
+            meta = {"view": it.get("view", "front"), "finger": it.get("finger", ""),
+                    "capture": it.get("capture", ""), "image": Path(it["image"]).name}
+            try:
+                if synthetic:
+                    from ..groundtruth import load_truth_file
 
-                s = prepare_synthetic(image, load_truth(it["truth"]), meta=meta)
-            else:
-                s = prepare_depth(image, load_depth(it["depth"]), meta=meta)
-        except Exception as exc:  # a capture the preprocessing rejects is skipped, not fatal
-            print(f"skipping {it['image']}: {type(exc).__name__}: {exc}")
-            continue
+                    s = prepare_synthetic(image, load_truth_file(it["truth"]), meta=meta)
+                else:
+                    s = prepare_depth(image, load_depth(it["depth"]), meta=meta)
+            except Exception as exc:  # a capture the preprocessing rejects is skipped
+                print(f"skipping {it['image']}: {type(exc).__name__}: {exc}")
+                continue
+            s.save(cpath)
         if s.mask8.sum() < 16:
             continue
-        s.save(cpath)
+        loaded[str(cpath)] = s
         samples.append(s)
     return samples
+
+
+def is_validation_finger(finger: str, val_fraction: float, seed: int) -> bool:
+    """Deterministic per-finger hold-out (independent of which other fingers exist)."""
+    if val_fraction <= 0:
+        return False
+    h = int(hashlib.sha1(f"{seed}|{finger}".encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
+    return h < val_fraction
 
 
 def split_by_finger(samples: list[Sample], val_fraction: float, seed: int
                     ) -> tuple[list[Sample], list[Sample]]:
     """Hold out whole fingers (never a view of a training finger) for validation."""
     fingers = sorted({str(s.meta.get("finger", i)) for i, s in enumerate(samples)})
-    rng = np.random.default_rng(seed)
-    n_val = int(round(val_fraction * len(fingers))) if len(fingers) > 1 else 0
-    val = set(rng.permutation(fingers)[:n_val].tolist())
+    val = {f for f in fingers if is_validation_finger(f, val_fraction, seed)}
+    if val_fraction > 0 and not val and len(fingers) > 1:
+        val = {fingers[-1]}
     tr = [s for i, s in enumerate(samples) if str(s.meta.get("finger", i)) not in val]
     va = [s for i, s in enumerate(samples) if str(s.meta.get("finger", i)) in val]
     return tr, va
@@ -235,10 +252,18 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    if samples is None:
-        samples = prepare_dataset(cfg.data, cache, progress=progress)
-    train_s, val_s = split_by_finger(samples, cfg.val_fraction, cfg.seed)
-    front = [s for s in train_s if s.meta.get("view", "front") == "front"] or train_s
+    refresh = samples is None
+    loaded: dict[str, Sample] = {}
+
+    def load_pools():
+        nonlocal samples
+        if refresh:
+            samples = prepare_dataset(cfg.data, cache, progress=progress, loaded=loaded)
+        tr, va = split_by_finger(samples, cfg.val_fraction, cfg.seed)
+        fr = [s for s in tr if s.meta.get("view", "front") == "front"] or tr
+        return tr, va, fr
+
+    train_s, val_s, front = load_pools()
     log(f"data: {len(samples)} captures, {len(train_s)} train ({len(front)} front), "
         f"{len(val_s)} held-out")
 
@@ -263,6 +288,8 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
     stopped_early = False
     for epoch in range(start_epoch, n_epochs):
         stage = 1 if epoch < cfg.epochs_front else 2
+        if refresh and epoch > start_epoch:   # the generator may still be adding fingers
+            train_s, val_s, front = load_pools()
         pool = front if stage == 1 else train_s
         rng = np.random.default_rng([cfg.seed, epoch])
         torch.manual_seed(cfg.seed * 100003 + epoch)
@@ -285,7 +312,8 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
                 sums[k] += terms.get(k, float("nan"))
             bar.set_postfix(loss=f"{terms['total']:.3f}", grad=f"{terms['grad_mse']:.4f}")
         row: dict[str, Any] = {"epoch": epoch + 1, "stage": stage, "lr": _lr_at(cfg, epoch, 0),
-                               "seconds": round(time.perf_counter() - t0, 1)}
+                               "seconds": round(time.perf_counter() - t0, 1),
+                               "n_train": len(pool), "n_val": len(val_s)}
         row.update({k: v / cfg.steps_per_epoch for k, v in sums.items()})
         row.update(cell_errors(model, val_s) if val_s else {k: float("nan") for k in VAL_KEYS})
         rows.append(row)

@@ -1,0 +1,49 @@
+"""`finger3d eval-recon`: reconstruction errors on a synthetic folder, paper-style table."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "reconstruction accuracy (orientation, period, gradient, depth) against synthetic truth"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, required=True,
+                   help="a `finger3d synth` folder (manifest.csv + truth .npz)")
+    p.add_argument("--weights", type=Path, default=None,
+                   help="network weights for 'ours' (default: the shipped assets/weights/gradnet.pt)")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME=WEIGHTS",
+                   help="also evaluate other weights (e.g. plain=runs/plain/gradnet.pt); repeatable")
+    p.add_argument("--no-baselines", action="store_true",
+                   help="skip the ellipse-prior, shape-from-texture and true-gradient rows")
+    p.add_argument("--integration", choices=("least_squares", "two_path"), default="least_squares")
+    p.add_argument("--margin", type=int, default=3, help="border px removed (paper: 3)")
+    p.add_argument("--limit", type=int, default=None, help="first N captures only")
+    p.add_argument("--csv", type=Path, default=None, help="write per-capture errors here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from ..errors import ConfigError
+    from ..evaluation.reconstruction import (default_methods, evaluate_folder, format_table,
+                                             write_csv)
+
+    variants = {}
+    for v in args.variant:
+        if "=" not in v:
+            raise ConfigError(f"--variant expects NAME=WEIGHTS, got {v!r}")
+        name, path = v.split("=", 1)
+        variants[name] = path
+    methods = default_methods(str(args.weights) if args.weights else None, variants,
+                              baselines=not args.no_baselines)
+    results = evaluate_folder(args.data, methods, limit=args.limit,
+                              integration_method=args.integration, margin_px=args.margin,
+                              progress=not args.quiet, log=lambda s: print(s, file=sys.stderr))
+    title = (f"Reconstruction errors on {args.data} ({args.integration} integration, "
+             f"{args.margin} px margin removed; gradient in mm per preprocessed px)")
+    print(format_table(results, title))
+    if args.csv:
+        print(f"per-capture errors: {write_csv(results, args.csv)}")
+    return 0

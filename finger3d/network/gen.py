@@ -1,0 +1,96 @@
+"""Generate a synthetic training / test set with the project's generator, in parallel.
+
+``generate_dataset(out, n_fingers, seed)`` writes ``finger3d.synth`` photos + truth
+(``write_finger`` layout, ``manifest.csv``) and, for every contactless capture, the prepared
+training ``Sample`` into ``out/.gradnet-cache`` (so that training starts without
+re-preprocessing). Finished fingers are skipped on a rerun (resumable).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable
+
+
+def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
+    out, index, dataset_seed, views, captures = args
+    import cv2
+
+    cv2.setNumThreads(1)
+    from ..groundtruth import load_truth_file as load_truth
+    from ..synth import finger_seed, generate_finger, write_finger
+    from ..synth.dataset import finished_rows
+    from .data import prepare_synthetic
+    from .train import _cache_key
+
+    rows = finished_rows(out, index)
+    if rows is None:
+        sample = generate_finger(finger_seed(dataset_seed, index), views=views, captures=captures,
+                                 contact=0, finger=index)
+        rows = write_finger(sample, out, compresslevel=1)
+        caps = {f"{r['image']}": c for r, c in zip(
+            [r for r in rows if r["kind"] == "contactless"],
+            [c for views_ in sample.captures for c in views_.values()])}
+    else:
+        caps = {}
+    cache = Path(out) / ".gradnet-cache"
+    cache.mkdir(exist_ok=True)
+    for r in rows:
+        if r["kind"] != "contactless":
+            continue
+        tpath = Path(out) / r["truth"]
+        key = _cache_key(str(tpath), f"{tpath.stat().st_mtime_ns}")
+        cpath = cache / f"{Path(r['image']).stem}-{key}.npz"
+        if cpath.exists():
+            continue
+        cap = caps.get(r["image"])
+        if cap is None:
+            from ..io import read_image
+            image, truth = read_image(Path(out) / r["image"]), load_truth(tpath)
+        else:
+            image, truth = cap.image, cap.truth
+        meta = {"view": r["view"], "finger": str(r["finger"]), "capture": str(r["capture"]),
+                "image": r["image"]}
+        try:
+            s = prepare_synthetic(image, truth, meta=meta)
+        except Exception as exc:
+            print(f"skipping {r['image']}: {type(exc).__name__}: {exc}", flush=True)
+            continue
+        s.save(cpath)
+    return rows
+
+
+def generate_dataset(out: str | Path, n_fingers: int, seed: int, views: Iterable[str] =
+                     ("front", "left", "right"), captures: int = 2, workers: int = 2,
+                     start: int = 0, progress: bool = True) -> Path:
+    """Generate fingers ``start .. start+n_fingers-1`` of dataset ``seed`` into ``out``."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    from ..synth import write_manifest
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    jobs = [(str(out), i, int(seed), tuple(views), int(captures))
+            for i in range(start, start + n_fingers)]
+    rows: list[dict] = []
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(max(1, workers)) as pool:
+        for r in tqdm(pool.imap_unordered(_one, jobs), total=len(jobs), desc="fingers",
+                      disable=not progress):
+            rows.extend(r)
+            write_manifest(out, rows)
+    # include fingers written by earlier runs outside this range
+    from ..synth.dataset import finished_rows
+
+    all_rows = []
+    i = 0
+    while True:
+        fr = finished_rows(out, i)
+        if fr is None and i >= start + n_fingers:
+            break
+        all_rows.extend(fr or [])
+        i += 1
+    return write_manifest(out, all_rows)
