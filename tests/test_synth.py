@@ -121,19 +121,19 @@ def test_rendered_period_matches_true_period_at_pad_centre(sample):
 
 
 def test_true_period_falls_toward_the_border(sample):
-    t = sample.captures[0]["front"].truth
-    cx, cy = (int(round(v)) for v in t.meta["pad_centre_xy"])
-    row_mask = t.mask[cy]
-    cols = np.nonzero(row_mask)[0]
-    centre = float(np.nanmedian(t.period[cy, cx - 5:cx + 6]))
-    left_edge = float(t.period[cy, cols[0] + 3])
-    right_edge = float(t.period[cy, cols[-1] - 3])
-    assert left_edge < 0.5 * centre and right_edge < 0.5 * centre
-    # cosine foreshortening: period / centre period tracks |n_z| (the cosine of the slant)
-    m = t.mask
-    ratio = t.period[m] / centre
-    cos = -t.normals[2][m]
-    assert np.corrcoef(ratio, cos)[0, 1] > 0.8
+    """Ridges compress where the surface slants away: binned by the slant cosine |n_z|, the
+    median true period falls monotonically (both views' foreshortening and perspective)."""
+    for view in ("front", "left"):
+        t = sample.captures[0][view].truth
+        m = t.mask
+        cos = -t.normals[2]
+        centre = np.nanmedian(t.period[m & (cos > 0.97)])
+        edges = [0.97, 0.9, 0.7, 0.5, 0.3, 0.0]
+        med = [np.nanmedian(t.period[m & (cos <= hi) & (cos > lo)]) / centre
+               for hi, lo in zip(edges[:-1], edges[1:])]
+        assert all(a > b for a, b in zip(med[:-1], med[1:])), (view, med)
+        assert med[2] < 0.92 and med[-1] < 0.6, (view, med)
+        assert np.corrcoef(t.period[m] / centre, cos[m])[0, 1] > 0.5
 
 
 def test_truth_roundtrip_and_determinism(sample, tmp_path):

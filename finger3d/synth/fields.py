@@ -45,16 +45,24 @@ def bilinear(table: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
     h, w = table.shape[-2:]
     r = np.clip(row, 0.0, h - 1.000001)
     c = np.clip(col, 0.0, w - 1.000001)
-    r0 = np.floor(r).astype(np.intp)
-    c0 = np.floor(c).astype(np.intp)
+    r0 = r.astype(np.intp)      # floor (non-negative)
+    c0 = c.astype(np.intp)
     fr = r - r0
     fc = c - c0
-    t00 = table[..., r0, c0]
-    t01 = table[..., r0, c0 + 1]
-    t10 = table[..., r0 + 1, c0]
-    t11 = table[..., r0 + 1, c0 + 1]
-    return (t00 * (1 - fr) * (1 - fc) + t01 * (1 - fr) * fc
-            + t10 * fr * (1 - fc) + t11 * fr * fc)
+    flat = table.reshape(table.shape[:-2] + (h * w,))
+    i00 = r0 * w + c0
+    w00 = (1 - fr) * (1 - fc)
+    w01 = (1 - fr) * fc
+    w10 = fr * (1 - fc)
+    w11 = fr * fc
+
+    def one(t):
+        return (t.take(i00) * w00 + t.take(i00 + 1) * w01 + t.take(i00 + w) * w10
+                + t.take(i00 + w + 1) * w11)
+
+    if flat.ndim == 1:
+        return one(flat)
+    return np.stack([one(t) for t in flat])
 
 
 def blur_stack_sample(stack: list[np.ndarray], sigmas: np.ndarray, level_sigma: np.ndarray,
@@ -82,3 +90,23 @@ def blur_stack_sample(stack: list[np.ndarray], sigmas: np.ndarray, level_sigma: 
             b = bilinear(stack[i + 1], rows[sel], cols[sel])
         out[sel] = a * (1 - t[sel]) + b * t[sel]
     return out
+
+
+def remap_points(image: np.ndarray, x: np.ndarray, y: np.ndarray, border: float | None = None
+                 ) -> np.ndarray:
+    """``cv2.remap`` (bilinear, 1/32 px position precision) of ``image`` at points (x, y).
+
+    For image texture only: use ``bilinear`` where the result is ground truth.
+    """
+    n = x.size
+    cols = 1024
+    rows = -(-n // cols)
+    pad = rows * cols - n
+    mx = np.pad(np.asarray(x, np.float32).ravel(), (0, pad)).reshape(rows, cols)
+    my = np.pad(np.asarray(y, np.float32).ravel(), (0, pad)).reshape(rows, cols)
+    if border is None:
+        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    else:
+        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=border)
+    return out.ravel()[:n].reshape(np.shape(x))

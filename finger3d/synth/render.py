@@ -22,7 +22,7 @@ from scipy import ndimage
 
 from ..units import PRINT_PIXEL_MM
 from .camera import Camera, Pose
-from .fields import as_rng, bilinear, blur_stack_sample, smooth_noise
+from .fields import as_rng, bilinear, blur_stack_sample, remap_points, smooth_noise
 from .master import MasterPrint
 from .shape import ArcLengthTables, FingerShape
 from .truth import GroundTruth
@@ -94,41 +94,42 @@ class RayHits:
     rays: np.ndarray        # (3, n) camera-frame rays with unit Z
 
 
-def _secant(g, t0: np.ndarray, t1: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised secant iterations on g(t, idx) = 0; returns (t, |g(t)|) (one extra eval)."""
-    idx = np.arange(t0.size)
-    g0, g1 = g(t0, idx), g(t1, idx)
+def _secant(g, t0: np.ndarray, t1: np.ndarray, iters: int
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised secant iterations on g(t) = 0 (one root per ray); returns (t, |g(t)|, dg/dt)."""
+    g0, g1 = g(t0), g(t1)
+    slope = np.ones_like(t1)
     for _ in range(iters):
         den = g1 - g0
-        safe = np.abs(den) > 1e-300
-        t2 = np.where(safe, t1 - g1 * (t1 - t0) / np.where(safe, den, 1.0), t1)
+        dt = t1 - t0
+        safe = (np.abs(den) > 0) & (dt != 0)
+        slope = np.where(safe, den / np.where(dt != 0, dt, 1), slope)
+        t2 = np.where(safe, t1 - g1 / np.where(safe, slope, 1), t1)
         t0, g0 = t1, g1
         t1 = t2
-        g1 = g(t1, idx)
-    return t1, np.abs(g1)
+        g1 = g(t1)
+    return t1, np.abs(g1), slope
 
 
-def _bracket_march(g, lo: np.ndarray, hi: np.ndarray, step: float, refine: int = 6
+def _bracket_march(g, lo: np.ndarray, hi: np.ndarray, step: float, refine: int = 5
                    ) -> tuple[np.ndarray, np.ndarray]:
     """First crossing of g from + to - along [lo, hi] per ray; returns (t, hit).
 
     A march with ``step`` finds the bracket; bisection then secant steps refine it.
     """
     n_steps = int(np.ceil(np.max(hi - lo) / step)) + 1
-    ts = lo[:, None] + step * np.arange(n_steps)[None, :]
-    idx = np.broadcast_to(np.arange(lo.size)[:, None], ts.shape)
-    inside = g(ts, idx) < 0
+    ts = (lo[:, None] + step * np.arange(n_steps)[None, :]).astype(lo.dtype)
+    inside = g(ts) < 0
     hit = inside.any(axis=1) & ~inside[:, 0]
     k = np.argmax(inside, axis=1)
     a = lo + step * np.maximum(k - 1, 0)
     b = lo + step * k
-    ids = np.arange(lo.size)
     for _ in range(refine):
         m = 0.5 * (a + b)
-        neg = g(m, ids) < 0
+        neg = g(m) < 0
         b = np.where(neg, m, b)
         a = np.where(neg, a, m)
-    t, _ = _secant(g, a, b, 3)
+    t, _, _ = _secant(g, a, b, 2)
     t = np.where((t >= a - step) & (t <= b + step), t, 0.5 * (a + b))
     return t, hit
 
@@ -149,27 +150,50 @@ def _nearest_fill(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return values[ri, ci]
 
 
+class _RayFunction:
+    """G along a bundle of rays, evaluated in float32 relative to a per-ray base depth.
+
+    Points are ``base + dt * d`` with ``base`` (finger frame, |coords| < 50 mm) computed in
+    float64 once, so float32 keeps ~1e-6 mm precision although depths are ~100 mm.
+    """
+
+    def __init__(self, shape: FingerShape, origin: np.ndarray, d: np.ndarray, t_base: np.ndarray):
+        self.shape = shape
+        self.t_base = t_base
+        self.base = (origin[:, None] + d * t_base).astype(np.float32)
+        self.d = d.astype(np.float32)
+
+    def subset(self, ids: np.ndarray) -> "_RayFunction":
+        """The same function on the rays ``ids`` only."""
+        out = object.__new__(_RayFunction)
+        out.shape, out.t_base = self.shape, self.t_base[ids]
+        out.base, out.d = self.base[:, ids], self.d[:, ids]
+        return out
+
+    def __call__(self, dt):
+        """G at depth offsets ``dt`` (n,) or (n, k) from the base depth of each ray."""
+        dt = np.asarray(dt, np.float32)
+        if dt.ndim == 2:
+            pts = self.base[:, :, None] + self.d[:, :, None] * dt[None]
+        else:
+            pts = self.base + self.d * dt[None]
+        val, p, _ = self.shape.implicit(pts)
+        return np.where(p < self.shape.p_min, np.float32(1.0), val)
+
+
 def ray_cast(shape: FingerShape, camera: Camera, pose: Pose, coarse: int = 8) -> RayHits:
     """Intersect every pixel's ray with the finger surface (first hit from the camera).
 
     Three levels: a march + bisection on a grid sub-sampled by ``coarse``, then the grid
     sub-sampled by 2 and the full grid, each refined by secant steps from the interpolated depth
     of the level above; pixels near the silhouette of the level above are marched again over a
-    short depth window. Every pixel's hit is solved on its own ray (|G| < 1e-9).
+    short depth window. Iterations run in float32 along each ray; a last Newton step in float64
+    leaves |G| ~ 1e-12 (depth error ~1e-9 mm).
     """
     h, w = camera.height, camera.width
     rot = pose.rotation
     origin = pose.to_finger(np.zeros(3))
     t_lo, t_hi = _t_range(shape, pose)
-
-    def make_g(rays_c: np.ndarray):
-        d = rot.T @ rays_c  # (3, n) finger-frame directions per unit depth
-
-        def g(t, idx):
-            pts = origin.reshape((3,) + (1,) * np.ndim(t)) + d[:, idx] * t
-            val, p, _ = shape.implicit(pts)
-            return np.where(p < shape.p_min, 1.0, val)
-        return g
 
     def grid(step: int):
         nh, nw = -(-h // step), -(-w // step)
@@ -180,56 +204,103 @@ def ray_cast(shape: FingerShape, camera: Camera, pose: Pose, coarse: int = 8) ->
     # level 0: march on the coarse grid
     hc, wc, xc, yc = grid(coarse)
     xg, yg = np.meshgrid(xc, yc)
-    rays_c = camera.rays(xg.ravel(), yg.ravel())
-    n = rays_c.shape[1]
-    t_c, hit_c = _bracket_march(make_g(rays_c), np.full(n, t_lo), np.full(n, t_hi), 0.4)
+    d_c = rot.T @ camera.rays(xg.ravel(), yg.ravel())
+    n = d_c.shape[1]
+    g0 = _RayFunction(shape, origin, d_c, np.full(n, t_lo))
+    dt_c, hit_c = _bracket_march(g0, np.zeros(n, np.float32), np.full(n, t_hi - t_lo, np.float32), 0.4)
     hit = hit_c.reshape(hc, wc)
-    t_map = np.where(hit, t_c.reshape(hc, wc), np.nan)
+    t_map = np.where(hit, t_lo + dt_c.reshape(hc, wc).astype(np.float64), np.nan)
     if not hit.any():
         empty = np.zeros((h, w), bool)
         return RayHits(empty, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((3, 0)))
 
     step = coarse
-    for new_step, window, march_step, iters in ((2, 3.0, 0.1, 4), (1, 0.8, 0.04, 2)):
+    slope_map = None
+    for new_step, window, march_step in ((2, 3.0, 0.1), (1, 1.0, 0.1)):
         factor = step // new_step
         nh, nw, xs, ys = grid(new_step)
-        t_fill = _nearest_fill(t_map, hit).astype(np.float64)
-        # bilinear upsampling on the level's pixel centres
+        t_fill = _nearest_fill(t_map, hit)
         src_x = (xs - (step - 1) / 2.0) / step
         src_y = (ys - (step - 1) / 2.0) / step
-        t_up = bilinear(t_fill, src_y[:, None] + 0 * src_x[None, :], src_x[None, :] + 0 * src_y[:, None])
+        sy = src_y[:, None] + 0 * src_x[None, :]
+        sx = src_x[None, :] + 0 * src_y[:, None]
+        t_up = bilinear(t_fill, sy, sx)
+        slope_up = None if slope_map is None else bilinear(_nearest_fill(slope_map, hit), sy, sx)
         inner = ndimage.binary_erosion(hit, np.ones((3, 3)), border_value=0)
         near = ndimage.binary_dilation(hit, np.ones((3, 3))) & ~inner
         up = lambda m: np.repeat(np.repeat(m, factor, 0), factor, 1)[:nh, :nw]  # noqa: E731
-        inner_u, near_u = up(inner), up(near)
+        inner_u, near_u, hit_u = up(inner), up(near), up(hit)
         yy, xx = np.nonzero(inner_u | near_u)
-        rays = camera.rays(xs[xx], ys[yy])
+        d = rot.T @ camera.rays(xs[xx], ys[yy])
         t0 = t_up[yy, xx]
-        t_new = np.full(t0.shape, np.nan)
+        gl = _RayFunction(shape, origin, d, t0)
+        dt_new = np.full(t0.shape, np.nan, np.float32)
+        slope = np.zeros(t0.shape, np.float32)
         ok = np.zeros(t0.shape, bool)
-        sel = np.nonzero(inner_u[yy, xx])[0]
+        # secant from the interpolated depth: every pixel inside, or next to a hit, of the
+        # level above (a Newton first step where that level's slope is known)
+        sel = np.nonzero(hit_u[yy, xx] | inner_u[yy, xx])[0]
         if sel.size:
-            ts, res = _secant(make_g(rays[:, sel]), t0[sel], t0[sel] + 0.01, iters)
-            good = (res < 1e-9) & (np.abs(ts - t0[sel]) < window)
-            t_new[sel[good]] = ts[good]
+            g_sel = gl.subset(sel)
+            z0 = np.zeros(sel.size, np.float32)
+            if slope_up is not None:
+                s0 = slope_up[yy[sel], xx[sel]].astype(np.float32)
+                g0 = g_sel(z0)
+                z1 = np.where(np.abs(s0) > 1e-4, -g0 / np.where(np.abs(s0) > 1e-4, s0, 1), 0.01)
+                z1 = np.clip(z1, -window, window).astype(np.float32)
+                z1 = np.where(np.abs(z1) < 1e-6, np.float32(1e-3), z1)
+                ts, res, sl = _secant(g_sel, z0, z1, 1)
+            else:
+                ts, res, sl = _secant(g_sel, z0, z0 + np.float32(0.01), 3)
+            good = (res < 1e-5) & (np.abs(ts) < window)
+            dt_new[sel[good]] = ts[good]
+            slope[sel[good]] = sl[good]
             ok[sel[good]] = True
         rest = np.nonzero(~ok)[0]
         if rest.size:
-            tr, hr = _bracket_march(make_g(rays[:, rest]), t0[rest] - window, t0[rest] + window,
-                                    march_step)
-            t_new[rest[hr]] = tr[hr]
+            g_rest = gl.subset(rest)
+            z0 = np.full(rest.size, -window, np.float32)
+            tr, hr = _bracket_march(g_rest, z0, -z0, march_step)
+            dt_new[rest[hr]] = tr[hr]
             ok[rest[hr]] = True
         hit = np.zeros((nh, nw), bool)
         hit[yy[ok], xx[ok]] = True
         t_map = np.full((nh, nw), np.nan)
-        t_map[yy[ok], xx[ok]] = t_new[ok]
+        t_map[yy[ok], xx[ok]] = t0[ok] + dt_new[ok].astype(np.float64)
+        slope_map = np.zeros((nh, nw), np.float64)
+        slope_map[yy[ok], xx[ok]] = slope[ok]
         step = new_step
 
     yy, xx = np.nonzero(hit)
     t = t_map[yy, xx]
     rays = camera.rays(xx.astype(np.float64), yy.astype(np.float64))
-    pts = origin[:, None] + (rot.T @ rays) * t
-    _, p, phi = shape.implicit(pts)
+    d = rot.T @ rays
+    # float64 polish: one Newton step with the float32 secant slope (marched pixels keep t)
+    pts = origin[:, None] + d * t
+    g1, p, phi = shape.implicit(pts)
+    sl = slope_map[yy, xx]
+    marched = np.abs(sl) < 1e-4
+    if marched.any():  # slope of the marched pixels by a float64 difference
+        g2, _, _ = shape.implicit(pts[:, marched] + d[:, marched] * 1e-4)
+        sl[marched] = (g2 - g1[marched]) / 1e-4
+    safe = np.abs(sl) > 1e-6
+    t = np.where(safe, t - g1 / np.where(safe, sl, 1.0), t)
+    # a few pixels (steep slopes, float32 slope noise): float64 Newton with a numeric slope
+    pts = origin[:, None] + d * t
+    g1, p, phi = shape.implicit(pts)
+    bad = np.nonzero(np.abs(g1) > 1e-9)[0]
+    for _ in range(2):
+        if not bad.size:
+            break
+        pb, db = pts[:, bad], d[:, bad]
+        ga, _, _ = shape.implicit(pb)
+        gb, _, _ = shape.implicit(pb + db * 1e-5)
+        slb = (gb - ga) / 1e-5
+        ok = np.abs(slb) > 1e-6
+        t[bad[ok]] -= ga[ok] / slb[ok]
+        pts[:, bad] = origin[:, None] + db * t[bad]
+    if bad.size:
+        g1, p, phi = shape.implicit(pts)
     return RayHits(mask=hit, depth=t, p=p, phi=phi, rays=rays)
 
 
@@ -251,28 +322,41 @@ def _direction_maps(jac: np.ndarray, orient_deg: np.ndarray, period_px: np.ndarr
     return orient, period
 
 
-def sample_master_direction(master: MasterPrint, u_px: np.ndarray, v_px: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Master orientation (deg) and period (px) at fractional master pixels (bilinear)."""
+def direction_table(master: MasterPrint) -> np.ndarray:
+    """(cos 2 theta, sin 2 theta, period px) of the master print, (3, H, W) float64."""
     th = np.deg2rad(master.orientation_deg.astype(np.float64))
-    dbl = np.stack([np.cos(2 * th), np.sin(2 * th)])
-    c2, s2 = bilinear(dbl, v_px, u_px)
+    return np.stack([np.cos(2 * th), np.sin(2 * th), master.period_px.astype(np.float64)])
+
+
+def sample_master_direction(master: MasterPrint, u_px: np.ndarray, v_px: np.ndarray,
+                            table: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Master orientation (deg) and period (px) at fractional master pixels (bilinear)."""
+    if table is None:
+        table = direction_table(master)
+    c2, s2, period = bilinear(table, v_px, u_px)
     orient = np.mod(np.rad2deg(0.5 * np.arctan2(s2, c2)), 180.0)
-    return orient, bilinear(master.period_px, v_px, u_px)
+    return orient, period
 
 
 @dataclass
 class MasterTexture:
-    """Master print prepared for rendering: ridge height blurred at the AA levels."""
+    """Master print prepared for rendering: ridge height blurred at the AA levels, and the
+    stacked direction table."""
 
     master: MasterPrint
     levels: list[np.ndarray]
+    directions: np.ndarray
 
     @classmethod
     def from_master(cls, master: MasterPrint) -> "MasterTexture":
         levels = [master.ridge if s == 0 else cv2.GaussianBlur(master.ridge, (0, 0), float(s))
                   for s in AA_SIGMAS]
-        return cls(master, levels)
+        return cls(master, levels, direction_table(master))
+
+    def sample(self, u_px: np.ndarray, v_px: np.ndarray, blur: np.ndarray) -> np.ndarray:
+        """Ridge height at master pixels (u, v) with a per-point anti-aliasing blur (master px)."""
+        vals = [remap_points(lv, u_px, v_px) for lv in self.levels]
+        return blur_stack_sample(vals, AA_SIGMAS, blur)
 
 
 # -------------------------------------------------------------------------------- rendering
@@ -309,7 +393,7 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
     f = camera.focal_px
     z = hits.depth
     pts_c = hits.rays * z                                   # (3, n) camera frame, mm
-    sp, sf = shape.tangents(hits.p, hits.phi)
+    _, sp, sf = shape.point_and_tangents(hits.p, hits.phi)
     sp_c, sf_c = rot @ sp, rot @ sf
     normal = np.cross(sp_c, sf_c, axis=0)
     normal /= np.linalg.norm(normal, axis=0, keepdims=True)
@@ -319,7 +403,7 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
     gy = -z * normal[1] / (f * n_dot_r)
 
     # texture coordinates and the pixel -> master Jacobian
-    u_mm, v_mm = tables.uv(hits.p, hits.phi)
+    u_mm, v_mm, juv_mm = tables.uv_and_jacobian(hits.p, hits.phi)
     cxm, cym = master.centre_xy
     u_px = cxm - u_mm / PRINT_PIXEL_MM
     v_px = cym - v_mm / PRINT_PIXEL_MM
@@ -330,15 +414,16 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
     det = jpix[0, 0] * jpix[1, 1] - jpix[0, 1] * jpix[1, 0]
     det = np.where(np.abs(det) < 1e-12, 1e-12, det)
     inv = np.array([[jpix[1, 1], -jpix[0, 1]], [-jpix[1, 0], jpix[0, 0]]]) / det
-    juv = -tables.jacobian(hits.p, hits.phi) / PRINT_PIXEL_MM  # d(u_px, v_px)/d(p, phi)
-    jac = np.einsum("ikn,kjn->ijn", juv, inv)               # d(u_px, v_px)/d(x, y)
-    orient_m, period_m = sample_master_direction(master, u_px, v_px)
+    juv = -juv_mm / PRINT_PIXEL_MM                          # d(u_px, v_px)/d(p, phi)
+    jac = np.array([[juv[i, 0] * inv[0, j] + juv[i, 1] * inv[1, j] for j in range(2)]
+                    for i in range(2)])                     # d(u_px, v_px)/d(x, y)
+    orient_m, period_m = sample_master_direction(master, u_px, v_px, texture.directions)
     orient, period = _direction_maps(jac, orient_m, period_m)
 
     # shading
     footprint = np.sqrt(np.maximum(np.sum(jac ** 2, axis=(0, 1)), 1e-12) / 2.0) * 1.2
     aa = 0.35 * np.sqrt(np.maximum(footprint ** 2 - 1.0, 0.0))
-    ridge = blur_stack_sample(texture.levels, AA_SIGMAS, aa, v_px, u_px)
+    ridge = texture.sample(u_px, v_px, aa)
     ridge_dev = ridge - 0.5
     if imaging.polarity == "dark":
         albedo = imaging.skin_albedo * (1.0 - imaging.ridge_contrast * (ridge_dev + 0.5))

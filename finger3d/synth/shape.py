@@ -48,15 +48,16 @@ class FingerShape:
     # ------------------------------------------------------------------ radial functions
     def axes(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Semi-axes (A, B) of the shaft cross-section at p (constant on the cap)."""
-        q = np.minimum(p, 0.0) / 20.0
-        return (self.half_width * (1.0 + self.width_taper * q * q),
-                self.half_depth * (1.0 + self.depth_taper * q * q))
+        q2 = np.square(np.minimum(p, 0.0) * (1.0 / 20.0))
+        return (self.half_width * (1.0 + self.width_taper * q2),
+                self.half_depth * (1.0 + self.depth_taper * q2))
 
     def rho(self, p: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """Radial perturbation factor (about 1)."""
-        out = np.ones(np.broadcast(p, phi).shape)
+        """Radial perturbation factor (about 1); float32 in, float32 out (fast SIMD cos)."""
+        dtype = np.result_type(p, phi, np.float32)
+        out = np.ones(np.broadcast(p, phi).shape, dtype)
         for amp, kp, n, ph in self.perturbations:
-            out = out + amp * np.cos(kp * p + n * phi + ph)
+            out += amp * np.cos(kp * p + n * phi + ph)
         return out
 
     # ------------------------------------------------------------------ surface
@@ -74,9 +75,53 @@ class FingerShape:
         z = -np.where(cap, self.half_depth * r * ca, b_s * r) * np.cos(phi)
         return np.stack([x, y, z])
 
-    def tangents(self, p: np.ndarray, phi: np.ndarray, h: float = 1e-5
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(dS/dp, dS/dphi), each (3, ...), by central differences (mm per unit parameter)."""
+    def point_and_tangents(self, p: np.ndarray, phi: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """S(p, phi), dS/dp and dS/dphi (each (3, ...), float64), in closed form."""
+        p = np.asarray(p, np.float64)
+        phi = np.asarray(phi, np.float64)
+        r = np.ones(np.broadcast(p, phi).shape)
+        r_p = np.zeros_like(r)
+        r_f = np.zeros_like(r)
+        for amp, kp, n, ph in self.perturbations:
+            arg = kp * p + n * phi + ph
+            r += amp * np.cos(arg)
+            sn = np.sin(arg)
+            r_p -= amp * kp * sn
+            r_f -= amp * n * sn
+        cf, sf = np.cos(phi), np.sin(phi)
+        cap = p > 0
+        q = np.minimum(p, 0.0) / 20.0
+        a_s = np.where(cap, self.half_width, self.half_width * (1.0 + self.width_taper * q * q))
+        b_s = np.where(cap, self.half_depth, self.half_depth * (1.0 + self.depth_taper * q * q))
+        da = np.where(cap, 0.0, self.half_width * self.width_taper * 2 * q / 20.0)
+        db = np.where(cap, 0.0, self.half_depth * self.depth_taper * 2 * q / 20.0)
+        alpha = np.clip(p, 0.0, None) / self.cap_length
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        # radial factor c(p) = rho cos(alpha) (shaft: rho), its p-derivative
+        c = r * ca
+        c_p = r_p * ca - np.where(cap, r * sa / self.cap_length, 0.0)
+        pt = np.stack([a_s * c * sf, np.where(cap, self.cap_length * r * sa, p), -b_s * c * cf])
+        d_p = np.stack([(da * c + a_s * c_p) * sf,
+                        np.where(cap, self.cap_length * r_p * sa + r * ca, 1.0),
+                        -(db * c + b_s * c_p) * cf])
+        c_f = r_f * ca
+        d_f = np.stack([a_s * (c_f * sf + c * cf),
+                        np.where(cap, self.cap_length * r_f * sa, 0.0),
+                        -b_s * (c_f * cf - c * sf)])
+        return pt, d_p, d_f
+
+    def tangents(self, p: np.ndarray, phi: np.ndarray, h: float = 1e-6,
+                 at: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(dS/dp, dS/dphi), each (3, ...), mm per unit parameter, by finite differences.
+
+        Central differences, or forward differences from ``at`` = S(p, phi) when given (half the
+        cost; relative error ~1e-6 with h = 1e-6 in float64).
+        """
+        p = np.asarray(p, np.float64)
+        phi = np.asarray(phi, np.float64)
+        if at is not None:
+            return ((self.point(p + h, phi) - at) / h, (self.point(p, phi + h) - at) / h)
         sp = (self.point(p + h, phi) - self.point(p - h, phi)) / (2 * h)
         sf = (self.point(p, phi + h) - self.point(p, phi - h)) / (2 * h)
         return sp, sf
@@ -88,24 +133,23 @@ class FingerShape:
         are the surface parameters of the point's radial projection, exact on the surface.
         """
         x, y, z = xyz[0], xyz[1], xyz[2]
-        a_s, b_s = self.axes(y)
-        cap = y > 0
-        xa = np.where(cap, x / self.half_width, x / a_s)
-        zb = np.where(cap, -z / self.half_depth, -z / b_s)
+        a_s, b_s = self.axes(y)          # constant (A0, B0) on the cap, y > 0
+        xa = x / a_s
+        zb = z / -b_s
         q = np.hypot(xa, zb)
-        w = np.where(cap, y / self.cap_length, 0.0)
+        w = np.maximum(y, 0.0) * (1.0 / self.cap_length)
         radius = np.hypot(q, w)
         phi = np.arctan2(xa, zb)
-        p = np.where(cap, self.cap_length * np.arctan2(w, q), y)
+        p = np.where(y > 0, self.cap_length * np.arctan2(w, q), y)
         return radius - self.rho(p, phi), p, phi
 
     # ------------------------------------------------------------------ arc length
-    def arc_length_tables(self, n_p: int = 900, n_phi: int = 1441) -> "ArcLengthTables":
+    def arc_length_tables(self, n_p: int = 700, n_phi: int = 1081) -> "ArcLengthTables":
         """Tables of u(p, phi) and v(p) (mm) on a regular (p, phi) grid, for fast look-up."""
         ps = np.linspace(self.p_min, self.p_max, n_p)
         phis = np.linspace(-np.pi, np.pi, n_phi)
         pg, fg = np.meshgrid(ps, phis, indexing="ij")
-        _, sf = self.tangents(pg, fg)
+        _, _, sf = self.point_and_tangents(pg, fg)
         speed_phi = np.linalg.norm(sf, axis=0)
         dphi = phis[1] - phis[0]
         # cumulative trapezoid from phi = 0 (the middle column)
@@ -114,14 +158,14 @@ class FingerShape:
                              axis=1)
         mid = n_phi // 2
         u = cum - cum[:, mid:mid + 1]
-        sp0, _ = self.tangents(ps, np.zeros_like(ps))
+        _, sp0, _ = self.point_and_tangents(ps, np.zeros_like(ps))
         speed_p = np.linalg.norm(sp0, axis=0)
         dp = ps[1] - ps[0]
         vcum = np.concatenate([[0.0], np.cumsum(0.5 * (speed_p[1:] + speed_p[:-1]) * dp)])
         v = vcum - np.interp(self.pad_centre_p, ps, vcum)
         du_dp = np.gradient(u, dp, axis=0)
-        return ArcLengthTables(ps=ps, phis=phis, u=u, v=v, du_dp=du_dp, du_dphi=speed_phi,
-                               dv_dp=speed_p)
+        return ArcLengthTables(ps=ps, phis=phis, v=v, dv_dp=speed_p,
+                               stack=np.stack([u, du_dp, speed_phi]))
 
 
 @dataclass(frozen=True)
@@ -130,11 +174,13 @@ class ArcLengthTables:
 
     ps: np.ndarray
     phis: np.ndarray
-    u: np.ndarray          # (n_p, n_phi)
     v: np.ndarray          # (n_p,)
-    du_dp: np.ndarray      # (n_p, n_phi)
-    du_dphi: np.ndarray    # (n_p, n_phi) = |dS/dphi|
     dv_dp: np.ndarray      # (n_p,) = |dS/dp| on phi = 0
+    stack: np.ndarray      # (3, n_p, n_phi): u, du/dp, du/dphi (= |dS/dphi|)
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.stack[0]
 
     def _index(self, p, phi):
         ip = (p - self.ps[0]) / (self.ps[1] - self.ps[0])
@@ -146,13 +192,14 @@ class ArcLengthTables:
         ip, jf = self._index(p, phi)
         return bilinear(self.u, ip, jf), np.interp(p, self.ps, self.v)
 
-    def jacobian(self, p: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """d(u, v)/d(p, phi), shape (2, 2, ...) in mm per unit parameter."""
+    def uv_and_jacobian(self, p: np.ndarray, phi: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u, v) in mm and d(u, v)/d(p, phi), shape (2, 2, ...), in one look-up."""
         ip, jf = self._index(p, phi)
-        du_dp = bilinear(self.du_dp, ip, jf)
-        du_dphi = bilinear(self.du_dphi, ip, jf)
+        u, du_dp, du_dphi = bilinear(self.stack, ip, jf)
+        v = np.interp(p, self.ps, self.v)
         dv_dp = np.interp(p, self.ps, self.dv_dp)
-        return np.array([[du_dp, du_dphi], [dv_dp, np.zeros_like(dv_dp)]])
+        return u, v, np.array([[du_dp, du_dphi], [dv_dp, np.zeros_like(dv_dp)]])
 
     def p_of_v(self, v: np.ndarray) -> np.ndarray:
         """Inverse of v(p) (v is increasing in p)."""

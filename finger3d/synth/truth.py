@@ -91,7 +91,8 @@ def truth_to_bytes(truth: GroundTruth, compresslevel: int | str = 6) -> bytes:
             info.compress_type = method
             info.external_attr = 0o644 << 16
             data = io.BytesIO()
-            np.lib.format.write_array(data, np.ascontiguousarray(arr), allow_pickle=False)
+            np.lib.format.write_array(data, arr if arr.flags.c_contiguous else np.ascontiguousarray(arr),
+                                      allow_pickle=False)
             zf.writestr(info, data.getvalue(), compresslevel=level)
     return buf.getvalue()
 
@@ -111,4 +112,5 @@ def load_truth(path: str | Path) -> GroundTruth:
         if missing:
             raise KeyError(f"{path}: truth file lacks {missing}")
         maps = {k: z[k].astype(np.float32) for k in TRUTH_KEYS if k not in ("mask", "meta_json")}
-        return GroundTruth(mask=z["mask"].astype(bool), meta=json.loads(str(z["meta_json"])), **maps)
+        meta = json.loads(str(np.asarray(z["meta_json"]).reshape(-1)[0]))
+        return GroundTruth(mask=z["mask"].astype(bool), meta=meta, **maps)
