@@ -119,3 +119,208 @@ def fvc_pairs(samples: Sequence[Sample]) -> list[Pair]:
     for a, b in itertools.combinations(firsts, 2):
         pairs.append(Pair(a.key, b.key, False, "impostor"))
     return pairs
+
+
+# ----------------------------------------------------------------------------- synthetic sets
+def load_manifest(root: str | os.PathLike) -> list[Sample]:
+    """Samples of a dataset written by ``finger3d synth`` (``manifest.csv`` with columns
+    image,truth,finger,capture,view,kind; paths relative to ``root``). Master prints are
+    skipped. Keys are ``<kind>/<finger>/<view>/<capture>`` so they sort and read well."""
+    root = Path(root)
+    path = root / "manifest.csv"
+    if not path.exists():
+        from ..errors import InputNotFoundError
+        raise InputNotFoundError("no manifest.csv (write one with `finger3d synth`)", root)
+    out = []
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            kind = r["kind"].strip()
+            if kind not in ("contactless", "contact"):
+                continue
+            view = r["view"].strip() or kind
+            finger, capture = str(r["finger"]).strip(), int(r["capture"])
+            truth = r.get("truth") or None
+            out.append(Sample(f"{kind}/{finger}/{view}/{capture}", str(root / r["image"]), finger, capture,
+                              view, kind, str(root / truth) if truth else None))
+    out.sort(key=lambda s: (s.kind, _finger_order(s.finger), s.view, s.capture))
+    return out
+
+
+def _finger_order(f: str) -> tuple:
+    return (0, int(f), "") if f.isdigit() else (1, 0, f)
+
+
+def _fingers(samples: Sequence[Sample]) -> list[str]:
+    return sorted({s.finger for s in samples}, key=_finger_order)
+
+
+def _nth_capture(samples: Sequence[Sample], kind: str, finger: str, view: str | None, n: int) -> Sample | None:
+    """The ``n``-th (0-based, by capture number) sample of a finger/kind/view, or None."""
+    c = sorted((s for s in samples if s.kind == kind and s.finger == finger and (view is None or s.view == view)),
+               key=lambda s: s.capture)
+    return c[n] if len(c) > n else None
+
+
+def unsw_cl_c_pairs(samples: Sequence[Sample], poses: Sequence[str] = POSES) -> list[Pair]:
+    """UNSW-like contactless-contact (paper 4.4.1): the first contactless capture of each finger
+    in each pose (probe) against the first contact print of every finger (reference). Per pose
+    F genuine and F(F-1) impostor pairs; group = the pose."""
+    fingers = _fingers(samples)
+    refs = {f: _nth_capture(samples, "contact", f, None, 0) for f in fingers}
+    pairs = []
+    for pose in poses:
+        for fp in fingers:
+            probe = _nth_capture(samples, "contactless", fp, pose, 0)
+            if probe is None:
+                continue
+            for fr in fingers:
+                if refs[fr] is not None:
+                    pairs.append(Pair(probe.key, refs[fr].key, fp == fr, pose))
+    return pairs
+
+
+def unsw_cl_cl_pairs(samples: Sequence[Sample], poses: Sequence[str] = POSES) -> list[Pair]:
+    """UNSW-like contactless-contactless (paper 4.4.1): the second capture (probe, 'input') of
+    every finger and pose against the first capture (reference) of every finger and pose: 9F^2
+    pairs, 9F genuine (same finger, any poses). group = ``"<probe pose>-<reference pose>"``."""
+    fingers = _fingers(samples)
+    first = {(f, v): _nth_capture(samples, "contactless", f, v, 0) for f in fingers for v in poses}
+    second = {(f, v): _nth_capture(samples, "contactless", f, v, 1) for f in fingers for v in poses}
+    pairs = []
+    for pp in poses:
+        for pr in poses:
+            for fp in fingers:
+                probe = second[(fp, pp)]
+                if probe is None:
+                    continue
+                for fr in fingers:
+                    ref = first[(fr, pr)]
+                    if ref is not None:
+                        pairs.append(Pair(probe.key, ref.key, fp == fr, f"{pp}-{pr}"))
+    return pairs
+
+
+def cl2c_pairs(samples: Sequence[Sample], view: str = "front") -> tuple[list[Pair], list[Pair]]:
+    """PolyU-CL2C-like (paper 4.4.1), ``(cl_c, cl_cl)``: CL-C = every contactless capture against
+    every contact print (F*6*6 genuine, F*6*(F-1)*6 impostor); CL-CL = every unordered pair of
+    contactless captures (F*15 genuine, 6F(6F-1)/2 - 15F impostor)."""
+    cl = [s for s in samples if s.kind == "contactless" and s.view == view]
+    ct = [s for s in samples if s.kind == "contact"]
+    cl_c = [Pair(a.key, b.key, a.finger == b.finger, "CL-C") for a in cl for b in ct]
+    cl_cl = [Pair(a.key, b.key, a.finger == b.finger, "CL-CL") for a, b in itertools.combinations(cl, 2)]
+    return cl_c, cl_cl
+
+
+def subsample_impostors(pairs: Sequence[Pair], max_per_group: int | None, seed: int = 0) -> list[Pair]:
+    """Keep every genuine pair and at most ``max_per_group`` impostor pairs per group, drawn
+    with ``numpy.random.default_rng(seed)`` (order preserved). None keeps everything."""
+    if max_per_group is None:
+        return list(pairs)
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    by_group: dict[str, list[int]] = {}
+    for k, p in enumerate(pairs):
+        if not p.genuine:
+            by_group.setdefault(p.group, []).append(k)
+    drop: set[int] = set()
+    for g in sorted(by_group):
+        ks = by_group[g]
+        if len(ks) > max_per_group:
+            keep = set(rng.choice(len(ks), max_per_group, replace=False).tolist())
+            drop.update(k for j, k in enumerate(ks) if j not in keep)
+    return [p for k, p in enumerate(pairs) if k not in drop]
+
+
+# ----------------------------------------------------------------------------- real ds1
+DS1_SIRE_PERIOD_PX = 9.1
+
+
+def ds1_samples(root: str | os.PathLike) -> list[Sample]:
+    """ds1 set: raw views ``raw/<s>_<f>_1_<view>.png`` (contactless, capture 1) and the device's
+    unwrapped prints ``sire/SIRE-<s>_<f>_<c>.png`` (kind 'contact', view 'sire'). Finger id is
+    ``<s>_<f>``; only fingers with raw views are kept."""
+    root = Path(root)
+    out = []
+    for p in sorted((root / "raw").glob("*_*_*_*.png")):
+        s, f, c, v = p.stem.split("_")
+        out.append(Sample(f"raw/{s}_{f}/{v}/{c}", str(p), f"{s}_{f}", int(c), v, "contactless"))
+    fingers = {s.finger for s in out}
+    for p in sorted((root / "sire").glob("SIRE-*_*_*.png")):
+        s, f, c = p.stem[len("SIRE-"):].split("_")
+        if f"{s}_{f}" in fingers:
+            out.append(Sample(f"sire/{s}_{f}/{c}", str(p), f"{s}_{f}", int(c), "sire", "contact"))
+    if not out:
+        from ..errors import InputNotFoundError
+        raise InputNotFoundError("no ds1 raw/ and sire/ images found", root)
+    return out
+
+
+def ds1_pairs(samples: Sequence[Sample], views: Sequence[str] = ("0", "1", "2"),
+              reference_capture: int = 2) -> list[Pair]:
+    """Every raw view (capture 1) of every finger against the SIRE print of capture
+    ``reference_capture`` (the *other* capture) of every finger; group = ``view <v>``."""
+    raws = [s for s in samples if s.kind == "contactless"]
+    refs = {s.finger: s for s in samples if s.kind == "contact" and s.capture == reference_capture}
+    pairs = []
+    for v in views:
+        for a in (s for s in raws if s.view == v):
+            for f in sorted(refs, key=_finger_order):
+                if a.capture != reference_capture:
+                    pairs.append(Pair(a.key, refs[f].key, a.finger == f, f"view {v}"))
+    return pairs
+
+
+# ----------------------------------------------------------------------------- generating sets
+UNSW_SEED = 20261
+CL2C_SEED = 20262
+
+
+@dataclass(frozen=True)
+class SynthLayout:
+    """How a synthetic protocol set is laid out (per finger)."""
+
+    name: str
+    views: tuple[str, ...]
+    captures: int
+    contact: int
+    seed: int
+
+
+UNSW_LAYOUT = SynthLayout("unsw", POSES, captures=2, contact=1, seed=UNSW_SEED)
+CL2C_LAYOUT = SynthLayout("cl2c", ("front",), captures=6, contact=6, seed=CL2C_SEED)
+
+
+def _make_finger(index: int, out: str, layout: SynthLayout, config) -> list[dict]:
+    from ..synth import dataset as ds
+
+    rows = ds.finished_rows(out, index)
+    if rows is not None:
+        return rows
+    try:
+        from ..batch import limit_threads
+        limit_threads()
+    except ImportError:  # pragma: no cover
+        pass
+    kwargs = {} if config is None else {"config": config}
+    sample = ds.generate_finger(ds.finger_seed(layout.seed, index), views=layout.views,
+                                captures=layout.captures, contact=layout.contact, finger=index, **kwargs)
+    return ds.write_finger(sample, out)
+
+
+def make_synthetic_set(out: str | os.PathLike, layout: SynthLayout, n_fingers: int, runner=None,
+                       synth_config=None) -> list[Sample]:
+    """Write (or complete: finished fingers are kept) a synthetic set of ``n_fingers`` fingers
+    laid out as ``layout`` with ``finger3d.synth``, and return its samples. Finger ``i`` is
+    drawn from ``finger_seed(layout.seed, i)``, so a set is a prefix of any larger one."""
+    from ..io import check_writable_dir
+    from ..synth import dataset as ds
+
+    out = check_writable_dir(out)
+    idx = list(range(n_fingers))
+    if runner is None:
+        rows = [r for i in idx for r in _make_finger(i, str(out), layout, synth_config)]
+    else:
+        rows = [r for rs in runner.map(_make_finger, idx, str(out), layout, synth_config) for r in rs]
+    ds.write_manifest(out, rows)
+    return load_manifest(out)

@@ -1,9 +1,21 @@
 """The paper's matching experiments (sections 4.3-4.4) and the matcher validation on FVC2002.
 
-Entry points:
+How an experiment runs:
 
-- :func:`fvc_validation` — NBIS + the project's EER on FVC2002 DB2_B (FVC protocol).
-- :func:`score_pairs` — bozorth3 score of every pair of a protocol, given templates.
+1. a *print source* turns every sample of a protocol into one 500 ppi print per method
+   (``raw``, ``ellipsoidal`` = "unwarp", ``rotate``, ``rotate+unwarp``, ``cylindrical``,
+   ``nonparametric``). :class:`PipelineSource` calls ``finger3d.reconstruct(image).unwarp(m)``;
+   :class:`OracleSource` runs the same unwarping code on the synthetic *true* shape (the
+   "oracle (true shape)" rows). Contact prints are the same print for every method.
+2. :func:`build_templates` extracts NBIS minutiae of every print (in parallel through Dask
+   with ``workers > 0``); templates travel as ISO 19794-2 records so the serial and parallel
+   paths score identically.
+3. :func:`score_pairs` scores a protocol's pairs (bozorth3); a sample that failed (no finger
+   found, no minutiae...) scores 0 in all its pairs, and is counted in ``Templates.errors``.
+4. the experiment functions turn scores into :class:`EerTable` rows and columns.
+
+Entry points: :func:`fvc_validation`, :func:`unsw_experiment`, :func:`cl2c_experiment`,
+:func:`unwarp_comparison`, :func:`ds1_experiment`, :func:`genuine_increase`.
 """
 from __future__ import annotations
 
@@ -11,17 +23,311 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from . import matching, metrics
-from .protocols import FVC_PPI, Pair, fvc_pairs, fvc_samples
+from .protocols import (FVC_PPI, POSES, Pair, Sample, cl2c_pairs, ds1_pairs, ds1_samples, fvc_pairs,
+                        fvc_samples, unsw_cl_c_pairs, unsw_cl_cl_pairs)
 
 ASSETS_REAL = Path(__file__).resolve().parents[2] / "assets" / "real"
 FVC_ROOT = ASSETS_REAL / "fvc2002_db2b"
+DS1_ROOT = ASSETS_REAL / "ds1"
+
+#: the paper's names for the methods (table columns)
+LABELS = {"raw": "raw", "ellipsoidal": "unwarp", "rotate": "rotate", "rotate+unwarp": "rotate+unwarp",
+          "cylindrical": "cylindrical (horizontal)", "nonparametric": "non-parametric"}
+MATCHING_METHODS = ("raw", "ellipsoidal", "rotate", "rotate+unwarp")
+UNWARP_METHODS = ("raw", "nonparametric", "cylindrical", "ellipsoidal")
+#: roll of each pose about the finger axis, deg (UNSW-like: cameras 45 deg apart; the paper
+#: uses these known angles for the rotate methods). Sign: + = right.
+POSE_ROLL_DEG = {"front": 0.0, "right": 45.0, "left": -45.0}
 
 
+# ============================================================================ print sources
+@dataclass
+class PrintOut:
+    """One print of one sample: float32 image in [0, 1] at 500 ppi (white background), its mask
+    (or None = all), and the seconds its unwarp took (0 for contact prints)."""
+
+    image: np.ndarray
+    mask: np.ndarray | None
+    seconds: float
+
+
+def contact_print(sample: Sample, scale: float = 1.0) -> PrintOut:
+    """A contact (or device-unwrapped) print, resized by ``scale`` to 500 ppi (INTER_AREA when
+    shrinking, linear otherwise)."""
+    import cv2
+
+    from ..io import read_image
+
+    img = read_image(sample.image)
+    if abs(scale - 1.0) > 1e-9:
+        img = cv2.resize(img, None, fx=scale, fy=scale,
+                         interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    return PrintOut(img, None, 0.0)
+
+
+def _unwarp_out(res) -> PrintOut:
+    return PrintOut(np.asarray(res.image, np.float32), np.asarray(res.mask, bool), float(res.seconds))
+
+
+@dataclass(frozen=True)
+class PipelineSource:
+    """Prints from the project's pipeline: ``finger3d.reconstruct(image, config).unwarp(m)``.
+
+    ``contact_scale`` resizes contact prints (1.0: already 500 ppi, synthetic; 10/9.1 for ds1).
+    """
+
+    config: Any = None
+    contact_scale: float = 1.0
+    label: str = "pipeline (network)"
+
+    def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
+        if sample.kind == "contact":
+            p = contact_print(sample, self.contact_scale)
+            return {m: p for m in methods}
+        import finger3d
+
+        rec = finger3d.reconstruct(sample.image, self.config)
+        return {m: _unwarp_out(rec.unwarp(m)) for m in methods}
+
+
+@dataclass(frozen=True)
+class OracleSource:
+    """Prints from the *true* synthetic shape: the pipeline's preprocessing, then
+    ``finger3d.unwarp.unwarp`` fed with the ground-truth gradient and depth brought into the
+    preprocessed frame (``finger3d.groundtruth.truth_to_preprocessed``). Labelled
+    "oracle (true shape)": it bounds what a perfect gradient network would give."""
+
+    config: Any = None
+    contact_scale: float = 1.0
+    label: str = "oracle (true shape)"
+
+    def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
+        if sample.kind == "contact":
+            p = contact_print(sample, self.contact_scale)
+            return {m: p for m in methods}
+        from ..config import PipelineConfig
+        from ..groundtruth import truth_to_preprocessed
+        from ..io import read_image
+        from ..preprocess import preprocess
+        from ..unwarp import unwarp
+
+        if not sample.truth:
+            raise ValueError(f"{sample.key}: the oracle needs ground truth")
+        cfg = self.config or PipelineConfig()
+        prep = preprocess(read_image(sample.image), cfg.preprocess)
+        tp = truth_to_preprocessed(load_truth(sample.truth), prep)
+        mask = tp["valid"] if "valid" in tp else (tp["mask"] & prep.mask)
+        grad = np.where(mask[None], tp["gradient"], np.nan).astype(np.float32)
+        depth = np.where(mask, tp["depth"], np.nan).astype(np.float32)
+        start = _apex(depth, mask)
+        return {m: _unwarp_out(unwarp(prep.image, grad, mask, m, cfg.unwarp, depth=depth, start=start))
+                for m in methods}
+
+
+@dataclass(frozen=True)
+class TruthUvSource:
+    """Stand-in source built only from the synthetic ground truth (no project unwarping code):
+
+    - ``raw``: the photo resized to 500 ppi at the pad (``meta['mm_per_px_at_pad']``);
+    - ``exact``: the *exact* unwarp, the photo resampled into master-print coordinates with the
+      truth ``uv`` map (the skin point each pixel sees, 500 ppi).
+
+    Used by the tests (and as a reference row) while the pipeline is not available."""
+
+    contact_scale: float = 1.0
+    label: str = "exact unwarp (truth uv)"
+
+    def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
+        if sample.kind == "contact":
+            p = contact_print(sample, self.contact_scale)
+            return {m: p for m in methods}
+        from ..io import read_image
+
+        img = read_image(sample.image)
+        truth = load_truth(sample.truth)
+        out = {}
+        for m in methods:
+            t0 = time.perf_counter()
+            if m == "raw":
+                out[m] = _raw_at_pad(img, truth)
+            elif m == "exact":
+                out[m] = exact_unwarp(img, truth)
+            else:
+                raise ValueError(f"TruthUvSource has no method {m!r} (raw, exact)")
+            out[m].seconds = time.perf_counter() - t0
+        return out
+
+
+def _raw_at_pad(img: np.ndarray, truth) -> PrintOut:
+    import cv2
+
+    from ..units import PRINT_PIXEL_MM
+
+    f = float(truth.meta["mm_per_px_at_pad"]) / PRINT_PIXEL_MM
+    im = cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+    mask = cv2.resize(truth.mask.astype(np.uint8), (im.shape[1], im.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+    return PrintOut(im, mask, 0.0)
+
+
+def exact_unwarp(img: np.ndarray, truth, margin_px: int = 8) -> PrintOut:
+    """The photo resampled into master-print coordinates (500 ppi) through the truth ``uv`` map:
+    the backward map is the linear interpolation of the scattered (u, v) -> (x, y) samples."""
+    import cv2
+    from scipy.interpolate import LinearNDInterpolator
+
+    u, v = truth.uv[0], truth.uv[1]
+    ok = truth.mask & np.isfinite(u) & np.isfinite(v)
+    ys, xs = np.nonzero(ok[::2, ::2])
+    ys, xs = ys * 2, xs * 2
+    pu, pv = u[ys, xs], v[ys, xs]
+    u0, v0 = np.floor(pu.min()) - margin_px, np.floor(pv.min()) - margin_px
+    w = int(np.ceil(pu.max() - u0)) + margin_px + 1
+    h = int(np.ceil(pv.max() - v0)) + margin_px + 1
+    interp = LinearNDInterpolator(np.stack([pu - u0, pv - v0], 1), np.stack([xs, ys], 1).astype(np.float32))
+    gu, gv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    back = interp(gu, gv)
+    map_x = np.nan_to_num(back[..., 0], nan=-1).astype(np.float32)
+    map_y = np.nan_to_num(back[..., 1], nan=-1).astype(np.float32)
+    mask = np.isfinite(back[..., 0])
+    im = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+    im[~mask] = 1.0
+    return PrintOut(im.astype(np.float32), mask, 0.0)
+
+
+def load_truth(path: str | os.PathLike):
+    """``finger3d.synth.load_truth``, tolerant of a ``meta_json`` stored as a 1-element array
+    (written by early versions of the synth writer)."""
+    from ..synth import truth as tr
+
+    try:
+        return tr.load_truth(path)
+    except ValueError:  # json.JSONDecodeError: meta_json stored as shape (1,)
+        import json
+
+        with np.load(path, allow_pickle=False) as z:
+            maps = {k: z[k].astype(np.float32) for k in tr.TRUTH_KEYS if k not in ("mask", "meta_json")}
+            meta = json.loads(str(np.asarray(z["meta_json"]).reshape(-1)[0]))
+            return tr.GroundTruth(mask=z["mask"].astype(bool), meta=meta, **maps)
+
+
+def _apex(depth: np.ndarray, mask: np.ndarray) -> tuple[int, int]:
+    """(x, y) pixel of the in-mask point closest to the camera (smallest depth)."""
+    d = np.where(mask & np.isfinite(depth), depth, np.inf)
+    y, x = np.unravel_index(int(np.argmin(d)), d.shape)
+    return int(x), int(y)
+
+
+Source = Callable[[Sample, Sequence[str]], Mapping[str, PrintOut]]
+
+
+# ============================================================================ templates
+@dataclass
+class SampleResult:
+    """What the worker sends back for one sample: ISO records per method, times, errors."""
+
+    key: str
+    iso: dict[str, bytes] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+
+
+def process_sample(sample: Sample, source: Source, methods: Sequence[str]) -> SampleResult:
+    """Prints of one sample for ``methods`` and their minutiae (ISO records). Never raises:
+    a failure is returned in ``error`` (its pairs will score 0)."""
+    try:
+        from ..batch import limit_threads
+        limit_threads()
+    except ImportError:  # pragma: no cover
+        pass
+    out = SampleResult(sample.key)
+    try:
+        prints = source(sample, methods)
+        for m in methods:
+            p = prints[m]
+            out.iso[m] = matching.extract(p.image, mask=p.mask).to_iso()
+            out.seconds[m] = p.seconds
+    except Exception as exc:  # noqa: BLE001 - one bad sample must not stop an experiment
+        out.error = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+    return out
+
+
+@dataclass
+class Templates:
+    """Templates per method and sample key, unwarp seconds per method, failed samples."""
+
+    by_method: dict[str, dict[str, matching.Template]]
+    seconds: dict[str, dict[str, float]]
+    errors: dict[str, str]
+    label: str = ""
+
+    def seconds_per_image(self, method: str, kind_prefix: str = "contactless/") -> float:
+        """Mean unwarp time of ``method`` over the contactless samples, s."""
+        vals = [v for k, v in self.seconds.get(method, {}).items() if k.startswith(kind_prefix)]
+        return float(np.mean(vals)) if vals else float("nan")
+
+
+class Runner:
+    """Runs tasks serially (``workers=0``) or on Dask (local processes, or ``scheduler``)."""
+
+    def __init__(self, workers: int = 0, scheduler: str | None = None):
+        self.workers, self.scheduler = workers, scheduler
+        self._client = self._cluster = None
+
+    def __enter__(self) -> "Runner":
+        if self.workers > 0 or self.scheduler:
+            from distributed import Client, LocalCluster
+
+            for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+                os.environ.setdefault(var, "1")
+            if self.scheduler:
+                self._client = Client(self.scheduler)
+            else:
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None)
+                self._client = Client(self._cluster)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def map(self, fn: Callable, items: Sequence, *args) -> list:
+        if self._client is None:
+            return [fn(it, *args) for it in items]
+        futures = self._client.map(fn, list(items), *[[a] * len(items) for a in args], pure=False)
+        return self._client.gather(futures)
+
+
+def build_templates(samples: Sequence[Sample], source: Source, methods: Sequence[str],
+                    runner: Runner | None = None, progress: Callable[[str], None] | None = None) -> Templates:
+    """Minutiae templates of every sample for every method (see module docstring)."""
+    runner = runner or Runner()
+    t0 = time.perf_counter()
+    results = runner.map(process_sample, list(samples), source, tuple(methods))
+    by_method: dict[str, dict[str, matching.Template]] = {m: {} for m in methods}
+    seconds: dict[str, dict[str, float]] = {m: {} for m in methods}
+    errors = {}
+    for r in results:
+        if r.error:
+            errors[r.key] = r.error
+            continue
+        for m in methods:
+            by_method[m][r.key] = matching.load_iso(r.iso[m])
+            seconds[m][r.key] = r.seconds[m]
+    if progress:
+        progress(f"{len(samples)} samples x {len(methods)} methods in {time.perf_counter() - t0:.1f} s"
+                 f" ({len(errors)} failed)")
+    return Templates(by_method, seconds, errors, getattr(source, "label", ""))
+
+
+# ============================================================================ scoring
 @dataclass
 class ScoredPairs:
     """Scores of a protocol's pairs, aligned with ``pairs``."""
@@ -46,16 +352,219 @@ class ScoredPairs:
         return metrics.eer(g, i)
 
 
-def score_pairs(templates: Mapping[str, matching.Template], pairs: Sequence[Pair]) -> ScoredPairs:
+def _score_chunk(chunk: list[tuple[bytes | None, bytes | None]]) -> list[int]:
+    out = []
+    for a, b in chunk:
+        out.append(0 if a is None or b is None else matching.compare(matching.load_iso(a), matching.load_iso(b)))
+    return out
+
+
+def score_pairs(templates: Mapping[str, matching.Template], pairs: Sequence[Pair],
+                runner: Runner | None = None, chunk: int = 500) -> ScoredPairs:
     """bozorth3 score (probe vs reference) of every pair; a missing template scores 0."""
-    scores = np.zeros(len(pairs), np.float64)
-    for k, p in enumerate(pairs):
-        a, b = templates.get(p.probe), templates.get(p.reference)
-        if a is not None and b is not None:
-            scores[k] = matching.compare(a, b)
-    return ScoredPairs(list(pairs), scores)
+    if runner is None or runner._client is None:
+        scores = np.zeros(len(pairs), np.float64)
+        for k, p in enumerate(pairs):
+            a, b = templates.get(p.probe), templates.get(p.reference)
+            if a is not None and b is not None:
+                scores[k] = matching.compare(a, b)
+        return ScoredPairs(list(pairs), scores)
+    iso = {k: t.to_iso() for k, t in templates.items()}
+    items = [(iso.get(p.probe), iso.get(p.reference)) for p in pairs]
+    chunks = [items[i:i + chunk] for i in range(0, len(items), chunk)]
+    res = runner.map(_score_chunk, chunks)
+    return ScoredPairs(list(pairs), np.array([s for c in res for s in c], np.float64))
 
 
+# ============================================================================ tables
+@dataclass
+class EerTable:
+    """EER (fraction) per row (a pose group, 'all', 'CL-C'...) and column (method label)."""
+
+    title: str
+    rows: list[str]
+    columns: list[str]
+    cells: dict[tuple[str, str], metrics.Eer]
+    counts: dict[str, tuple[int, int]]             # row -> (genuine, impostor)
+    scored: dict[str, ScoredPairs] = field(default_factory=dict, repr=False)  # column -> scores
+    row_groups: dict[str, list[str] | None] = field(default_factory=dict, repr=False)
+
+    def value(self, row: str, column: str) -> float:
+        return self.cells[(row, column)].eer
+
+    def as_dict(self) -> dict:
+        return {"title": self.title, "rows": self.rows, "columns": self.columns,
+                "eer": {r: {c: self.cells[(r, c)].eer for c in self.columns} for r in self.rows},
+                "eer_interval": {r: {c: [self.cells[(r, c)].low, self.cells[(r, c)].high]
+                                     for c in self.columns} for r in self.rows},
+                "counts": {r: list(self.counts[r]) for r in self.rows}}
+
+
+def eer_table(title: str, scored: Mapping[str, ScoredPairs], rows: Mapping[str, list[str] | None]) -> EerTable:
+    """Build a table; ``rows`` maps a row name to the pair groups it pools (None = all)."""
+    cells, counts = {}, {}
+    cols = list(scored)
+    for r, groups in rows.items():
+        for c in cols:
+            s = scored[c]
+            keep = np.array([groups is None or p.group in groups for p in s.pairs], bool)
+            gen = np.array([p.genuine for p in s.pairs], bool)
+            g, i = s.scores[keep & gen], s.scores[keep & ~gen]
+            cells[(r, c)] = metrics.eer(g, i)
+            counts[r] = (int(g.size), int(i.size))
+    return EerTable(title, list(rows), cols, cells, counts, dict(scored), dict(rows))
+
+
+def _with_contact(templates: Templates, method: str) -> dict[str, matching.Template]:
+    return templates.by_method[method]
+
+
+# ============================================================================ experiments
+@dataclass
+class UnswResult:
+    cl_c: EerTable
+    cl_cl: EerTable
+    pairs_cl_c: list[Pair]
+    pairs_cl_cl: list[Pair]
+
+
+def unsw_experiment(samples: Sequence[Sample], templates: Templates,
+                    methods: Sequence[str] = MATCHING_METHODS, runner: Runner | None = None,
+                    label_suffix: str = "") -> UnswResult:
+    """Paper Tables (CL-C per pose, CL-CL per pose pair) on a UNSW-like set."""
+    pcc = unsw_cl_c_pairs(samples)
+    pcl = unsw_cl_cl_pairs(samples)
+    col = {m: LABELS.get(m, m) + label_suffix for m in methods}
+    s_cc = {col[m]: score_pairs(templates.by_method[m], pcc, runner) for m in methods}
+    s_cl = {col[m]: score_pairs(templates.by_method[m], pcl, runner) for m in methods}
+    rows_cc = {p: [p] for p in POSES}
+    rows_cc["all"] = None
+    rows_cl = {f"{a}-{b}": [f"{a}-{b}"] for a in POSES for b in POSES}
+    rows_cl["all"] = None
+    return UnswResult(eer_table("Contactless-contact EER (UNSW-like)", s_cc, rows_cc),
+                      eer_table("Contactless-contactless EER (UNSW-like)", s_cl, rows_cl), pcc, pcl)
+
+
+@dataclass
+class Cl2cResult:
+    table: EerTable
+    pairs_cl_c: list[Pair]
+    pairs_cl_cl: list[Pair]
+
+
+def cl2c_experiment(samples: Sequence[Sample], templates: Templates,
+                    methods: Sequence[str] = ("raw", "ellipsoidal"), runner: Runner | None = None) -> Cl2cResult:
+    """Paper Table (PolyU CL2C): CL-C and CL-CL EER for raw and unwarp."""
+    pcc, pcl = cl2c_pairs(samples)
+    scored = {}
+    for m in methods:
+        a = score_pairs(templates.by_method[m], pcc, runner)
+        b = score_pairs(templates.by_method[m], pcl, runner)
+        scored[LABELS.get(m, m)] = ScoredPairs(a.pairs + b.pairs, np.concatenate([a.scores, b.scores]))
+    table = eer_table("EER on the CL2C-like set", scored, {"CL-C": ["CL-C"], "CL-CL": ["CL-CL"]})
+    return Cl2cResult(table, pcc, pcl)
+
+
+@dataclass
+class UnwarpComparison:
+    table: EerTable
+    seconds_per_image: dict[str, float]
+
+
+def unwarp_comparison(samples: Sequence[Sample], templates: Templates,
+                      methods: Sequence[str] = UNWARP_METHODS, runner: Runner | None = None) -> UnwarpComparison:
+    """Paper Table of unwarping algorithms: CL-C and CL-CL EER (all poses) and time per image."""
+    pcc = unsw_cl_c_pairs(samples)
+    pcl = unsw_cl_cl_pairs(samples)
+    scored = {}
+    for m in methods:
+        a = score_pairs(templates.by_method[m], pcc, runner)
+        b = score_pairs(templates.by_method[m], pcl, runner)
+        relabel = [Pair(p.probe, p.reference, p.genuine, "CL-C") for p in a.pairs] + \
+                  [Pair(p.probe, p.reference, p.genuine, "CL-CL") for p in b.pairs]
+        scored[LABELS.get(m, m)] = ScoredPairs(relabel, np.concatenate([a.scores, b.scores]))
+    table = eer_table("EER by unwarping algorithm (UNSW-like, all poses)", scored,
+                      {"CL-C": ["CL-C"], "CL-CL": ["CL-CL"]})
+    secs = {LABELS.get(m, m): templates.seconds_per_image(m) for m in methods}
+    return UnwarpComparison(table, secs)
+
+
+@dataclass
+class Increase:
+    """Per genuine pair: score and mated-minutiae-pair increase of ``method`` over raw."""
+
+    method: str
+    score_delta: np.ndarray
+    mated_delta: np.ndarray
+
+    @property
+    def fraction_increased(self) -> float:
+        return float(np.mean(self.score_delta > 0)) if self.score_delta.size else float("nan")
+
+
+def genuine_increase(pairs: Sequence[Pair], templates: Templates, method: str,
+                     baseline: str = "raw", max_pairs: int | None = 400, seed: int = 0) -> Increase:
+    """Increase of bozorth3 score and of mated minutiae pairs (:func:`matching.mated_pairs`)
+    for the genuine pairs of a protocol (paper Figs. of increases), ``method`` vs ``baseline``.
+    At most ``max_pairs`` genuine pairs (random, ``seed``) are used for speed."""
+    gen = [p for p in pairs if p.genuine]
+    if max_pairs is not None and len(gen) > max_pairs:
+        idx = np.sort(np.random.default_rng(seed).choice(len(gen), max_pairs, replace=False))
+        gen = [gen[i] for i in idx]
+    tb, tm = templates.by_method[baseline], templates.by_method[method]
+    sd, md = [], []
+    for p in gen:
+        if p.probe in tb and p.reference in tb and p.probe in tm and p.reference in tm:
+            sd.append(matching.compare(tm[p.probe], tm[p.reference]) - matching.compare(tb[p.probe], tb[p.reference]))
+            md.append(matching.mated_pairs(tm[p.probe], tm[p.reference])
+                      - matching.mated_pairs(tb[p.probe], tb[p.reference]))
+    return Increase(method, np.array(sd, float), np.array(md, float))
+
+
+# ============================================================================ real data (ds1)
+#: SIRE prints have a ~9.1 px ridge period; one factor brings the whole set to 10 px (500 ppi)
+DS1_SIRE_SCALE = 10.0 / 9.1
+
+
+@dataclass
+class Ds1Result:
+    """Real data: raw views vs the device print of the other capture."""
+
+    table: EerTable                              # rows: view 0/1/2 and all; columns: methods
+    median_genuine: dict[str, dict[str, float]]  # row -> column -> median genuine score
+    impostor: dict[str, dict[str, dict[str, float]]]  # row -> column -> {median, p95, max}
+    pairs: list[Pair]
+    templates: Templates = field(repr=False, default=None)
+
+
+def ds1_experiment(source: Source | None = None, root: str | os.PathLike = DS1_ROOT,
+                   methods: Sequence[str] = MATCHING_METHODS, runner: Runner | None = None) -> Ds1Result:
+    """Each finger's raw views 0/1/2 (capture 1) and their unwarps against the SIRE print of
+    capture 2, for every finger (genuine: same finger). Median genuine score, impostor
+    distribution and EER per view and method."""
+    source = source or PipelineSource(contact_scale=DS1_SIRE_SCALE)
+    samples = ds1_samples(root)
+    pairs = ds1_pairs(samples)
+    used = {p.probe for p in pairs} | {p.reference for p in pairs}
+    samples = [s for s in samples if s.key in used]
+    templates = build_templates(samples, source, methods, runner)
+    scored = {LABELS.get(m, m): score_pairs(templates.by_method[m], pairs, runner) for m in methods}
+    rows: dict[str, list[str] | None] = {g: [g] for g in ScoredPairs(pairs, np.zeros(len(pairs))).groups()}
+    rows["all"] = None
+    table = eer_table("Real ds1: raw views vs device print of the other capture", scored, rows)
+    med, imp = {}, {}
+    for r, groups in rows.items():
+        med[r], imp[r] = {}, {}
+        for c, s in scored.items():
+            keep = np.array([groups is None or p.group in groups for p in s.pairs], bool)
+            gen = np.array([p.genuine for p in s.pairs], bool)
+            g, i = s.scores[keep & gen], s.scores[keep & ~gen]
+            med[r][c] = float(np.median(g))
+            imp[r][c] = {"median": float(np.median(i)), "p95": float(np.percentile(i, 95)), "max": float(i.max())}
+    return Ds1Result(table, med, imp, pairs, templates)
+
+
+# ============================================================================ FVC validation
 @dataclass
 class FvcResult:
     """Matcher validation on an FVC set."""
@@ -79,3 +588,23 @@ def fvc_validation(root: str | os.PathLike = FVC_ROOT, ppi: float = FVC_PPI) -> 
     t2 = time.perf_counter()
     g, i = scored.select()
     return FvcResult(metrics.eer(g, i), scored, t1 - t0, t2 - t1, len(samples), str(root))
+
+
+# ============================================================================ saving
+def save_scores(path: str | os.PathLike, table: EerTable) -> Path:
+    """One CSV with the exact pair list and every column's score:
+    ``probe,reference,genuine,group,<column 1>,<column 2>...`` (atomic write)."""
+    import csv
+
+    from ..io import atomic_path
+
+    cols = table.columns
+    first = table.scored[cols[0]]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["probe", "reference", "genuine", "group"] + cols)
+            for k, p in enumerate(first.pairs):
+                w.writerow([p.probe, p.reference, int(p.genuine), p.group]
+                           + [f"{table.scored[c].scores[k]:g}" for c in cols])
+    return Path(path)
