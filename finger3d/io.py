@@ -20,6 +20,8 @@ from .errors import ImageDecodeError, ImageSizeError, InputNotFoundError, Output
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MIN_IMAGE_SIDE = 64  # px: smaller images cannot hold a usable fingerprint
 DEFAULT_MAX_MEGAPIXELS = 50.0
+_UMASK = os.umask(0o022)  # read the process umask once (at import, before any threads)
+os.umask(_UMASK)
 
 
 def as_float_image(image: np.ndarray, name: str | None = None) -> np.ndarray:
@@ -167,6 +169,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         raise OutputError(f"cannot write here ({exc.strerror or exc})", target.parent) from None
     tmp_path = Path(tmp)
     try:
+        os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
         yield tmp_path
         os.replace(tmp_path, target)
     finally:

@@ -148,3 +148,12 @@ def test_huge_float_values_are_refused_without_warnings():
                 as_float_image(a)
         with pytest.raises(ImageDecodeError, match="unsupported pixel type"):
             as_float_image(np.zeros((70, 70), np.complex64))
+
+
+def test_atomic_files_get_the_usual_permissions(tmp_path):
+    import stat
+
+    p = write_bytes_atomic(tmp_path / "a.bin", b"x")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask
