@@ -86,6 +86,15 @@ class Reconstruction:
     _unwarps: dict[str, Any] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_lock", None)  # locks do not pickle (Dask, process pools)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     # ---- maps (preprocessed frame) --------------------------------------------------------
     @property
     def preprocessed(self) -> np.ndarray:

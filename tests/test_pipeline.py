@@ -172,3 +172,13 @@ def test_shipped_weights_give_a_plausible_finger():
     assert np.isfinite(d).all()
     assert 1.0 < np.nanmax(d) - np.nanmin(d) < 20.0  # a finger is mm deep, not m
     assert rec.unwarp("ellipsoidal").image.shape[0] > 100
+
+
+def test_reconstruction_pickles(rec):
+    import pickle
+
+    rec.unwarp("raw")
+    back = pickle.loads(pickle.dumps(rec))
+    np.testing.assert_array_equal(np.nan_to_num(back.depth), np.nan_to_num(rec.depth))
+    assert back.unwarped_methods == rec.unwarped_methods
+    back.unwarp("cylindrical")  # the lock is rebuilt
