@@ -27,9 +27,12 @@ class PreprocessConfig:
     smoothing_sigma_px: float | None = None      # Gaussian blur before thresholding (input px);
                                                  # None = half the coarse ridge period
     hysteresis_fraction: float = 0.5             # grow into pixels above bg + f (thr - bg); 1 = off
-    border_smoothing_px: int = 7                 # morphological open/close radius of the mask
+    hysteresis_reach: float = 0.06               # ... at most this x sqrt(finger area) from the core
+    border_smoothing_px: int | None = None       # open/close radius of the mask (input px);
+                                                 # None = 4% of sqrt(finger area)
     min_contrast: float = 0.04                   # 1..99 percentile grey range below = "uniform"
     min_finger_area_fraction: float = 0.01       # smaller largest region = "no finger"
+    analysis_max_side_px: int = 640              # segmentation and axis run on a copy this long
     # enhancement
     clahe_clip_limit: float = 2.0
     clahe_tile_size: int = 8                     # tiles per side of the CLAHE grid

@@ -29,6 +29,7 @@ Yaw convention: ``yaw_deg`` is the angle, in degrees counter-clockwise *as seen 
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -159,11 +160,6 @@ def to_input(map_: np.ndarray, transform: np.ndarray, input_shape: tuple[int, in
 # --------------------------------------------------------------------------------------------
 # segmentation
 # --------------------------------------------------------------------------------------------
-def _disk_kernel(radius: int) -> np.ndarray:
-    r = max(int(radius), 1)
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-
-
 def _largest_filled(binary: np.ndarray) -> np.ndarray:
     """The largest external contour of a uint8 0/1 image, drawn filled (holes filled)."""
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -181,7 +177,7 @@ def segmentation_blur_sigma(image: np.ndarray, config: PreprocessConfig) -> floa
     if config.smoothing_sigma_px is not None:
         return float(config.smoothing_sigma_px)
     h, w = image.shape
-    f = min(1.0, 512.0 / max(h, w))                      # estimate on a <= 512 px copy
+    f = min(1.0, 320.0 / max(h, w))                      # estimate on a <= 320 px copy
     small = cv2.resize(image, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1 else image
     p, _ = coarse_ridge_period(small, None, max(config.min_ridge_period_px * f, 2.0),
                                max(config.max_ridge_period_px * f, 4.0))
@@ -194,9 +190,11 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndar
 
     Blur (``segmentation_blur_sigma``), threshold (Otsu or ``config.segmentation_threshold``),
     then hysteresis: the largest region above the threshold grows into connected pixels above
-    ``bg + config.hysteresis_fraction * (threshold - bg)`` (bg: median grey below the threshold),
-    which recovers the dim, shaded sides of the finger. The largest external contour is drawn
-    filled (holes filled) and smoothed by an open/close of radius ``border_smoothing_px``.
+    ``bg + config.hysteresis_fraction * (threshold - bg)`` (bg: median grey below the threshold)
+    and within ``config.hysteresis_reach`` x sqrt(area) of it, which recovers the dim, shaded
+    sides of the finger without leaking into bright background blobs. The largest external
+    contour is drawn filled (holes filled) and smoothed by an open/close of radius
+    ``border_smoothing_px``.
     The finger is taken as the bright class (contactless photos light the finger against a
     darker background); if the bright class covers most of the image border, it is flipped.
     """
@@ -219,16 +217,23 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndar
         below = blur[binary == 0]
         bg = float(np.median(below)) if below.size else 0.0
         low = bg + float(config.hysteresis_fraction) * (thr - bg)
-        n, labels = cv2.connectedComponents((blur > low).astype(np.uint8), connectivity=8)
+        # ... but only near the core (the shaded rim), never into a far background blob
+        reach = config.hysteresis_reach * np.sqrt(float(np.count_nonzero(core)))
+        dist = cv2.distanceTransform(1 - core, cv2.DIST_L2, 3)
+        n, labels = cv2.connectedComponents(((blur > low) & (dist <= reach)).astype(np.uint8),
+                                            connectivity=8)
         hit = np.bincount(labels[core > 0], minlength=n)
         hit[0] = 0
         grown = (labels == int(hit.argmax())).astype(np.uint8)
         core = _largest_filled(grown | core)
     mask = core
-    r = int(config.border_smoothing_px)
+    r = config.border_smoothing_px
+    if r is None:                                       # auto: 4% of the finger's size
+        r = int(round(0.04 * np.sqrt(float(np.count_nonzero(mask)))))
+    r = int(max(r, 0))
     if r > 0 and mask.any():
-        k = _disk_kernel(r)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)         # spurs, bridges to blobs
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k, borderType=cv2.BORDER_REPLICATE)
         mask = _largest_filled(mask)
     return mask.astype(bool), (1.0 - thr if flipped else thr)
@@ -267,6 +272,21 @@ def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float,
     if inside_image is not None:
         keep &= inside_image[rows, np.maximum(first - 2, 0)] & inside_image[rows, np.minimum(last + 2, w - 1)]
     return rows[keep].astype(float), 0.5 * (first[keep] + last[keep]), width[keep]
+
+
+def _robust_line_slope(ys: np.ndarray, xs: np.ndarray, passes: int = 3) -> float:
+    """Slope a of the least-squares line x = a y + b, refitted without outliers (residual above
+    3 robust sigmas, at least 1.5 px: a background blob fused to the border, a notch)."""
+    keep = np.ones(ys.size, bool)
+    a = 0.0
+    for _ in range(passes):
+        if keep.sum() < 3:
+            break
+        a, b = np.polyfit(ys[keep], xs[keep], 1)
+        res = np.abs(xs - (a * ys + b))
+        sigma = 1.4826 * float(np.median(res[keep]))
+        keep = res <= max(3.0 * sigma, 1.5)
+    return float(a)
 
 
 def _rotation_about(centre: np.ndarray, angle_deg: float, scale: float = 1.0) -> np.ndarray:
@@ -329,7 +349,7 @@ def finger_axis(mask: np.ndarray, config: PreprocessConfig) -> FingerAxis:
         if ys.size < 3:
             break
         width = float(np.median(widths))
-        a, _b = np.polyfit(ys, xs, 1)
+        a = _robust_line_slope(ys, xs)
         # a line x = a y + b in the rotated frame leans by atan(a) (positive a: bottom to the
         # right, i.e. the upper end leans left = CCW on screen)
         angle = angle + float(np.degrees(np.arctan(a)))
@@ -402,7 +422,7 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("period_method must be 'fourier' or 'xsignature'")
     if c.tip_direction not in ("auto", "up", "down", "left", "right"):
         problems.append("tip_direction must be auto, up, down, left or right")
-    if c.margin_px < 0 or c.border_smoothing_px < 0 or (
+    if c.margin_px < 0 or (c.border_smoothing_px is not None and c.border_smoothing_px < 0) or (
             c.smoothing_sigma_px is not None and c.smoothing_sigma_px < 0):
         problems.append("margin_px, smoothing_sigma_px and border_smoothing_px must be >= 0")
     if not 0.0 <= c.hysteresis_fraction <= 1.0:
@@ -439,8 +459,27 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
         raise NoFingerError(f"the image is uniform (grey levels {lo:.3f}..{hi:.3f}); "
                             "no finger to segment")
 
-    # 1. segmentation
-    mask, thr = segment_finger(img, cfg)
+    # 1. segmentation (and, below, the axis) on a copy at most analysis_max_side_px long
+    f = min(1.0, float(cfg.analysis_max_side_px) / max(h, w))
+    if f < 1.0:
+        small = cv2.resize(img, (max(int(round(w * f)), 1), max(int(round(h * f)), 1)),
+                           interpolation=cv2.INTER_AREA)
+        fx, fy = small.shape[1] / w, small.shape[0] / h
+        small_cfg = dataclasses.replace(
+            cfg,
+            smoothing_sigma_px=None if cfg.smoothing_sigma_px is None else cfg.smoothing_sigma_px * f,
+            border_smoothing_px=None if cfg.border_smoothing_px is None
+            else int(round(cfg.border_smoothing_px * f)),
+            min_ridge_period_px=max(cfg.min_ridge_period_px * f, 2.0),
+            max_ridge_period_px=max(cfg.max_ridge_period_px * f, 4.0))
+        mask_small, thr = segment_finger(small, small_cfg)
+        # back to full resolution: bilinear on the 0/1 mask, then the 0.5 level (smooth border)
+        sx = np.array([[1.0 / fx, 0, 0.5 / fx - 0.5], [0, 1.0 / fy, 0.5 / fy - 0.5]])
+        mask = cv2.warpAffine(mask_small.astype(np.float32), sx, (w, h), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE) >= 0.5
+    else:
+        small_cfg, mask_small, fx, fy = cfg, None, 1.0, 1.0
+        mask, thr = segment_finger(img, cfg)
     area = int(np.count_nonzero(mask))
     if area < cfg.min_finger_area_fraction * h * w or area < 32 * 32:
         raise NoFingerError(f"no finger-sized region found (largest region {area} px of {h * w}, "
@@ -452,20 +491,34 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
     timings["segment"] = t1 - t0
 
     # 2. enhancement
-    u8 = np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    # CLAHE on the finger's bounding box (tiles relative to the finger, not to the photo)
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    by0, by1, bx0, bx1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    u8 = np.clip(img[by0:by1, bx0:bx1] * 255.0 + 0.5, 0, 255).astype(np.uint8)
     tiles = int(cfg.clahe_tile_size)
     clahe = cv2.createCLAHE(clipLimit=float(cfg.clahe_clip_limit), tileGridSize=(tiles, tiles))
-    enhanced = clahe.apply(u8).astype(np.float32) / 255.0
+    enhanced = np.zeros_like(img)
+    enhanced[by0:by1, bx0:bx1] = clahe.apply(u8).astype(np.float32) / 255.0
     t2 = time.perf_counter()
     timings["enhance"] = t2 - t1
 
     # 3. yaw and tip
-    axis = finger_axis(mask, cfg)
+    if mask_small is not None and mask_small.any():
+        axis_small = finger_axis(mask_small, small_cfg)
+        axis = _scaled_axis(axis_small, fx, fy)
+    else:
+        axis_small, axis = None, finger_axis(mask, cfg)
     t3 = time.perf_counter()
     timings["yaw"] = t3 - t2
 
     # 4. scale from the mean period in the central disk of the distal phalanx
-    cx, cy, radius = central_disk(mask, axis, cfg)
+    if axis_small is not None:
+        scx, scy, sr = central_disk(mask_small, axis_small, small_cfg)
+        cx, cy, radius = (scx + 0.5) / fx - 0.5, (scy + 0.5) / fy - 0.5, sr / np.sqrt(fx * fy)
+        if not mask[int(round(cy)), int(round(cx))]:
+            cx, cy, radius = central_disk(mask, axis, cfg)
+    else:
+        cx, cy, radius = central_disk(mask, axis, cfg)
     period, coherence = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
     if not np.isfinite(period) or coherence < cfg.min_ridge_coherence:
         raise NoFingerError(f"no ridge pattern found in the central disk of the finger "
@@ -485,15 +538,28 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
     m[:, 2] -= (np.floor(x0), np.floor(y0))
     out_w = int(np.ceil(x1) - np.floor(x0)) + 1
     out_h = int(np.ceil(y1) - np.floor(y0)) + 1
-    src_grey, src_enh = img, np.where(mask, enhanced, 0.0).astype(np.float32)
-    if scale < 1.0:                                     # anti-alias before shrinking
-        sigma = 0.45 * np.sqrt(1.0 / scale ** 2 - 1.0)
+    # only the part of the input that lands in the output frame is filtered and warped
+    sigma = 0.45 * np.sqrt(1.0 / scale ** 2 - 1.0) if scale < 1.0 else 0.0  # anti-alias
+    inv = cv2.invertAffineTransform(m)
+    corners = np.array([[0, 0, 1], [out_w, 0, 1], [0, out_h, 1], [out_w, out_h, 1]], float)
+    cin = corners @ inv.T
+    pad = int(np.ceil(3 * sigma)) + 2
+    cx0 = int(np.clip(np.floor(cin[:, 0].min()) - pad, 0, w - 1))
+    cy0 = int(np.clip(np.floor(cin[:, 1].min()) - pad, 0, h - 1))
+    cx1 = int(np.clip(np.ceil(cin[:, 0].max()) + pad + 1, cx0 + 1, w))
+    cy1 = int(np.clip(np.ceil(cin[:, 1].max()) + pad + 1, cy0 + 1, h))
+    src_grey = img[cy0:cy1, cx0:cx1]
+    src_enh = np.where(mask[cy0:cy1, cx0:cx1], enhanced[cy0:cy1, cx0:cx1], 0.0).astype(np.float32)
+    if sigma > 0:
         src_grey = cv2.GaussianBlur(src_grey, (0, 0), sigma)
         src_enh = cv2.GaussianBlur(src_enh, (0, 0), sigma)
+    mc = m.copy()
+    mc[:, 2] += m[:, :2] @ np.array([cx0, cy0], float)
     size = (out_w, out_h)
-    grey_p = cv2.warpAffine(src_grey, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    enh_p = cv2.warpAffine(src_enh, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    mask_p = cv2.warpAffine(mask.astype(np.float32), m, size, flags=cv2.INTER_LINEAR) >= 0.5
+    grey_p = cv2.warpAffine(src_grey, mc, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    enh_p = cv2.warpAffine(src_enh, mc, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    mask_p = cv2.warpAffine(mask[cy0:cy1, cx0:cx1].astype(np.float32), mc, size,
+                            flags=cv2.INTER_LINEAR) >= 0.5
     enh_p = np.where(mask_p, np.clip(enh_p, 0.0, 1.0), 0.0).astype(np.float32)
     grey_p = np.clip(grey_p, 0.0, 1.0).astype(np.float32)
     centre_p = m @ np.array([cx, cy, 1.0])
@@ -506,6 +572,20 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
         disk_centre_xy=(float(centre_p[0]), float(centre_p[1])),
         disk_radius_px=float(radius * scale), tip_xy=axis.tip_xy,
         tip_evidence=axis.evidence, timings=timings)
+
+
+def _scaled_axis(axis: FingerAxis, fx: float, fy: float) -> FingerAxis:
+    """An axis found on a copy resized by (fx, fy), in full-resolution input px (pixel centres
+    map as x_full = (x_small + 0.5) / fx - 0.5)."""
+    def up(p):
+        return np.array([(p[0] + 0.5) / fx - 0.5, (p[1] + 0.5) / fy - 0.5])
+
+    d = np.array([axis.direction[0] / fx, axis.direction[1] / fy])
+    d /= np.linalg.norm(d)
+    tip = up(axis.tip_xy)
+    return FingerAxis(up(axis.centre), d, _yaw_from_direction(d) if axis.evidence != "yaw override"
+                      else axis.yaw_deg, (float(tip[0]), float(tip[1])), axis.evidence,
+                      axis.length_px / np.sqrt(fx * fy), axis.width_px / np.sqrt(fx * fy))
 
 
 def central_disk(mask: np.ndarray, axis: FingerAxis,
@@ -547,15 +627,27 @@ def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, floa
     y0, y1 = max(int(cy) - pad, 0), min(int(cy) + pad + 1, h)
     x0, x1 = max(int(cx) - pad, 0), min(int(cx) + pad + 1, w)
     sub, msub = enhanced[y0:y1, x0:x1], mask[y0:y1, x0:x1]
-    period = mean_ridge_period(sub, msub, method=cfg.period_method,
-                               region=(cx - x0, cy - y0, r),
-                               min_period_px=cfg.min_ridge_period_px,
-                               max_period_px=cfg.max_ridge_period_px)
+    # long ridges: analyse a copy shrunk so that they are about 8 px (4x fewer pixels at 16 px)
+    p0, _ = coarse_ridge_period(sub, msub, cfg.min_ridge_period_px, cfg.max_ridge_period_px)
+    f = 8.0 / p0 if np.isfinite(p0) and p0 > 12.0 else 1.0
+    if f < 1.0:
+        sub = cv2.resize(sub, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+        fx, fy = sub.shape[1] / msub.shape[1], sub.shape[0] / msub.shape[0]
+        msub = cv2.resize(msub.astype(np.uint8), (sub.shape[1], sub.shape[0]),
+                          interpolation=cv2.INTER_NEAREST).astype(bool)
+    else:
+        fx = fy = 1.0
+    dcx, dcy, dr = (cx - x0 + 0.5) * fx - 0.5, (cy - y0 + 0.5) * fy - 0.5, r * np.sqrt(fx * fy)
+    period = mean_ridge_period(sub, msub, method=cfg.period_method, region=(dcx, dcy, dr),
+                               min_period_px=max(cfg.min_ridge_period_px * fx, 2.0),
+                               max_period_px=cfg.max_ridge_period_px * fx,
+                               period_hint_px=p0 * fx if np.isfinite(p0) else None)
     if not np.isfinite(period):
         return period, 0.0
     _, coh = orientation_field(sub, msub, gradient_sigma_px=max(period / 8.0, 0.5),
                                smoothing_sigma_px=period, return_coherence=True)
-    yy, xx = np.ogrid[y0:y1, x0:x1]
-    in_disk = msub & (((xx - cx) ** 2 + (yy - cy) ** 2) <= r * r)
+    period = period / np.sqrt(fx * fy)
+    yy, xx = np.ogrid[0:sub.shape[0], 0:sub.shape[1]]
+    in_disk = msub & (((xx - dcx) ** 2 + (yy - dcy) ** 2) <= dr * dr)
     vals = coh[in_disk & np.isfinite(coh)]
     return period, float(vals.mean()) if vals.size else 0.0

@@ -477,8 +477,9 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
                             borderMode=cv2.BORDER_REFLECT)
         sig = samples.reshape(n, L, W).mean(axis=2).astype(np.float32)
         sig = cv2.GaussianBlur(sig, (0, 0), sigmaX=max(0.08 * L / 3.2, 0.6), sigmaY=1e-6)
-        per = np.nanmean(np.stack([_extrema_period(sig), _extrema_period(-sig)]), axis=0) \
-            if n else np.empty(0)
+        both = np.stack([_extrema_period(sig), _extrema_period(-sig)])
+        cnt = np.isfinite(both).sum(axis=0)
+        per = np.where(cnt > 0, np.nansum(both, axis=0) / np.maximum(cnt, 1), np.nan)
         per = np.where((per >= min_period_px) & (per <= max_period_px), per, np.nan)
         out[rr, cc] = per
     if return_centres:
@@ -528,13 +529,16 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
                       region: np.ndarray | tuple[float, float, float] | None = None,
                       min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                       max_period_px: float = DEFAULT_MAX_PERIOD_PX,
-                      block_px: int | None = None) -> float:
+                      block_px: int | None = None,
+                      period_hint_px: float | None = None) -> float:
     """Mean ridge period (px) inside ``mask`` AND ``region``.
 
     ``region`` is a bool array or a disk ``(cx, cy, radius)`` in px of this image (the paper's
     central disk). ``method="fourier"``: quality-weighted, 10%-trimmed mean of the block periods
     of ``block_spectra`` whose centres fall in the region; ``"xsignature"``: trimmed mean of the
     valid Hong et al. block periods in the region. NaN if no block in the region is usable.
+    Block and window sizes follow a coarse period estimate (``coarse_ridge_period``), or
+    ``period_hint_px`` when the caller has one.
     """
     img = _as_float(image)
     m = _as_mask(mask, img.shape)
@@ -543,8 +547,12 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
         return float("nan")
     # analyse a padded bounding box of the region only (fast for a small central disk)
     ys, xs = np.nonzero(reg)
-    p0, _ = coarse_ridge_period(img, m if reg.sum() < 4096 else reg, min_period_px, max_period_px)
-    p0 = p0 if np.isfinite(p0) else 10.0
+    if period_hint_px is not None and np.isfinite(period_hint_px):
+        p0 = float(period_hint_px)
+    else:
+        p0, _ = coarse_ridge_period(img, m if reg.sum() < 4096 else reg, min_period_px,
+                                    max_period_px)
+        p0 = p0 if np.isfinite(p0) else 10.0
     bpx = block_px or _auto_block(p0)
     pad = bpx
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, img.shape[0])
