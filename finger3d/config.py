@@ -85,6 +85,7 @@ class UnwarpConfig:
     nonparametric_coarse: int = 8                # coarsest grid step (px); halved down to 1
     nonparametric_fine_iterations: int = 3       # relaxation iterations on the full grid
     roll_deg: float | None = None                # rotate methods: None = estimate from the shape
+    max_slope: float | None = 10.0               # |d depth / dx| cap (dimensionless) for arc lengths
     output_margin_px: int = 8                    # print px around the finger
     background: float = 1.0                      # print grey level outside the finger (white)
 

@@ -66,3 +66,37 @@ def similarity_rms_mm(u_px: np.ndarray, v_px: np.ndarray, ut_px: np.ndarray, vt_
     scale = (ss * [1, d]).sum() / (pc ** 2).sum(1).mean()
     fit = scale * pc @ rot.T
     return float(np.sqrt(((fit - qc) ** 2).sum(1).mean()) * px_mm)
+
+
+# ------------------------------------------------------------------ synthetic samples (finger3d.synth)
+
+SAMPLES = __import__("pathlib").Path(__file__).resolve().parent.parent / "assets" / "samples"
+
+
+def sample_view(finger: int, view: str, capture: int = 0):
+    """(Preprocessed, truth maps in the preprocessed frame incl. 'uv', valid mask) of one sample view.
+
+    Skips the calling test when the samples or the modules they need are missing.
+    """
+    import pytest
+
+    npz = SAMPLES / f"finger{finger:05d}_c{capture}_{view}.npz"
+    png = npz.with_suffix(".png")
+    if not (npz.exists() and png.exists()):
+        pytest.skip(f"synthetic sample {npz.name} not present")
+    try:
+        import cv2
+
+        from finger3d.groundtruth import truth_to_preprocessed
+        from finger3d.preprocess import preprocess, to_preprocessed
+        from finger3d.synth.truth import load_truth
+    except ImportError as exc:  # pragma: no cover - modules of other issues
+        pytest.skip(f"needs {exc.name}")
+    truth = load_truth(npz)
+    img = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 255.0
+    prep = preprocess(img)
+    t = truth_to_preprocessed(truth, prep)
+    t["uv"] = np.stack([to_preprocessed(np.where(truth.mask, truth.uv[k], np.nan).astype(np.float32),
+                                        prep.transform, prep.shape) for k in range(2)])
+    valid = t["valid"] & np.isfinite(t["uv"]).all(0)
+    return prep, t, valid, truth

@@ -66,3 +66,18 @@ def test_rejects_start_outside_and_unknown_method(surf):
         integrate(surf.gradient[0], surf.gradient[1], surf.mask, "two_path", start=(0, 0))
     with pytest.raises(ValueError):
         integrate(surf.gradient[0], surf.gradient[1], surf.mask, "nope")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("view", ["front", "right"])
+def test_synthetic_true_gradient(view):
+    """Numerical error with the generator's true gradient in the preprocessed frame."""
+    from surface_helpers import sample_view
+
+    prep, t, valid, _ = sample_view(0, view)
+    no_margin = ndi.binary_erosion(valid, iterations=3)
+    for method in ("two_path", "least_squares"):
+        r = integrate(t["gradient"][0], t["gradient"][1], valid, method)
+        truth = t["depth"] - t["depth"][r.start_xy[1], r.start_xy[0]]
+        assert _rmse(r.depth, truth, valid) < 0.1, method
+        assert _rmse(r.depth, truth, no_margin) < 0.005, method

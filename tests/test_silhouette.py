@@ -56,3 +56,44 @@ def test_ellipse_prior_front():
     inner[:, 2:-2] = sel
     inner[:200] = False
     assert np.nanmedian(np.abs(grad[0] - fd)[inner]) < 1e-3
+
+
+def _synthetic_three_views(finger: int):
+    import cv2
+    import pytest
+
+    from surface_helpers import SAMPLES
+
+    try:
+        from finger3d.synth.truth import load_truth
+    except ImportError:  # pragma: no cover
+        pytest.skip("finger3d.synth missing")
+    tr = {}
+    for v in ("front", "right", "left"):
+        p = SAMPLES / f"finger{finger:05d}_c0_{v}.npz"
+        if not p.exists():
+            pytest.skip(f"{p.name} missing")
+        tr[v] = load_truth(p)
+    h, w = tr["front"].mask.shape
+    yaw = float(tr["front"].meta["pose"]["yaw_deg"])
+    rot = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), -yaw, 1.0)
+    masks = {v: cv2.warpAffine(tr[v].mask.astype(np.uint8), rot, (w, h), flags=cv2.INTER_NEAREST) > 0
+             for v in tr}
+    depths = {v: cv2.warpAffine(np.where(tr[v].mask, tr[v].depth, np.nan).astype(np.float32), rot, (w, h),
+                                flags=cv2.INTER_LINEAR, borderValue=np.nan) for v in tr}
+    mm_px = float(np.mean([tr[v].meta["mm_per_px_at_pad"] for v in tr]))
+    return masks, depths, mm_px
+
+
+def test_sfs_on_synthetic_three_views():
+    """Depth RMSE vs the generator's truth (true silhouettes, yaw undone; orthographic model)."""
+    import scipy.ndimage as ndi
+
+    masks, depths, mm_px = _synthetic_three_views(0)
+    shape = shape_from_silhouette(masks["front"], masks["right"], masks["left"], pixel_mm=mm_px)
+    for v, est in (("front", shape.depth_front), ("right", shape.depth_right), ("left", shape.depth_left)):
+        both = np.isfinite(depths[v]) & np.isfinite(est) & ndi.binary_erosion(masks[v], iterations=3)
+        assert both.sum() > 0.8 * masks[v].sum()
+        diff = (est - depths[v])[both]
+        rmse = float(np.sqrt(np.mean((diff - np.median(diff)) ** 2)))
+        assert rmse < 0.7, (v, rmse)   # measured 0.32 / 0.41 / 0.32 mm on finger 0

@@ -99,3 +99,61 @@ def test_unknown_method_and_empty_mask(cyl):
         unwarp(img, s.gradient, s.mask, "bogus")
     with pytest.raises(ValueError):
         unwarp(img, s.gradient, np.zeros_like(s.mask), "ellipsoidal")
+
+
+# ------------------------------------------------------------------ synthetic ground truth
+
+@pytest.fixture(scope="module")
+def synth_views():
+    from surface_helpers import sample_view
+
+    return {v: sample_view(0, v) for v in ("front", "left", "right")}
+
+
+def _uv_error(r, t, valid):
+    ok = valid & np.isfinite(r.u)
+    return similarity_rms_mm(r.u, r.v, t["uv"][0], t["uv"][1], ok)
+
+
+@pytest.mark.slow
+def test_synthetic_unwarp_accuracy_order(synth_views):
+    """RMS position error vs the generator's exact unwarp, after a similarity fit (mm)."""
+    errs = {}
+    for view, (prep, t, valid, _) in synth_views.items():
+        for method in ("raw", "cylindrical", "ellipsoidal", "rotate+unwarp"):
+            r = unwarp(prep.image, t["gradient"], valid, method, depth=t["depth"])
+            errs[view, method] = _uv_error(r, t, valid)
+    for view in ("left", "right"):
+        assert errs[view, "ellipsoidal"] < errs[view, "cylindrical"] < errs[view, "raw"] - 0.1, errs
+        assert errs[view, "rotate+unwarp"] < errs[view, "raw"] - 0.1, errs
+    assert errs["front", "ellipsoidal"] < 0.6 * errs["front", "raw"], errs
+
+
+@pytest.mark.slow
+def test_synthetic_nonparametric_side_view(synth_views):
+    prep, t, valid, _ = synth_views["right"]
+    ell = unwarp(prep.image, t["gradient"], valid, "ellipsoidal")
+    r = unwarp(prep.image, t["gradient"], valid, "nonparametric", depth=t["depth"])
+    assert r.energy < 0.5 * r.energy_initial
+    assert _uv_error(r, t, valid) < _uv_error(ell, t, valid) + 0.05
+
+
+@pytest.mark.slow
+def test_synthetic_period_spread_falls(synth_views):
+    from finger3d.ridges import period_spread
+
+    for view in ("left", "right"):
+        prep, t, valid, _ = synth_views[view]
+        raw = unwarp(prep.image, t["gradient"], valid, "raw")
+        ell = unwarp(prep.image, t["gradient"], valid, "ellipsoidal")
+        assert period_spread(ell.image, ell.mask) < period_spread(raw.image, raw.mask), view
+
+
+@pytest.mark.slow
+def test_synthetic_roll_sign(synth_views):
+    """The estimated roll has the sign of the true pose roll on the side views."""
+    for view in ("left", "right"):
+        prep, t, valid, truth = synth_views[view]
+        roll = estimate_roll(t["depth"], valid)
+        true_roll = truth.meta["pose"]["roll_deg"]
+        assert np.sign(roll) == np.sign(true_roll) and abs(roll - true_roll) < 20.0

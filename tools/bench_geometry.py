@@ -228,50 +228,81 @@ def _ds1_sets(folder: Path) -> dict[str, dict[int, np.ndarray]]:
     return {k: v for k, v in sets.items() if len(v) == 3}
 
 
+def _common_shape(imgs: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """Pad (bottom / right, with 0) the views to one shape."""
+    h = max(v.shape[0] for v in imgs.values())
+    w = max(v.shape[1] for v in imgs.values())
+    return {k: np.pad(v, ((0, h - v.shape[0]), (0, w - v.shape[1]))) for k, v in imgs.items()}
+
+
+def _depth_gradient_in_prep(depth_in: np.ndarray, prep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth (input frame, mm) -> (depth, gradient mm/px, mask) in the preprocessed frame."""
+    from finger3d.preprocess import to_preprocessed
+
+    d = to_preprocessed(np.where(np.isfinite(depth_in), depth_in, np.nan).astype(np.float32),
+                        prep.transform, prep.shape)
+    m = ndi.binary_erosion(prep.mask & np.isfinite(d), iterations=2)
+    dd = np.where(m, d, np.nan)
+    gy, gx = np.gradient(np.where(m, dd, 0.0))
+    valid = ndi.binary_erosion(m, iterations=1)
+    g = np.stack([np.where(valid, gx, np.nan), np.where(valid, gy, np.nan)]).astype(np.float32)
+    return np.where(valid, dd, np.nan), g, valid
+
+
 def section_ds1(folder: Path, figure: Path | None) -> None:
-    """SfS on the ds1 raw views (tip left -> rotated up) and the period spread raw vs unwarped."""
+    """SfS on the ds1 raw views (tip left -> rotated up) and the period spread raw vs unwarped.
+
+    Gradient sources: the SfS depth of each view (view 1 taken as the camera on the finger's +X
+    side after the rotation; the swapped assignment is reported too), and the monocular ellipse
+    prior of each view's own silhouette.
+    """
     from finger3d.config import PreprocessConfig
-    from finger3d.preprocess import preprocess, segment_finger, to_preprocessed
+    from finger3d.preprocess import preprocess, segment_finger
     from finger3d.ridges import period_spread
+    from finger3d.surface.silhouette import ellipse_prior
 
     sets = _ds1_sets(folder)
-    print(f"== ds1: {len(sets)} three-view sets in {folder} (view 1 taken as 'right') ==")
+    print(f"== ds1: {len(sets)} three-view sets in {folder} ==")
     cfg = PreprocessConfig()
     fig_rows = []
-    spreads = {m: [] for m in ("raw", "ellipsoidal", "cylindrical", "rotate+unwarp")}
+    methods = ("raw", "cylindrical", "ellipsoidal", "rotate+unwarp")
+    spreads: dict[tuple[str, str], list[float]] = {}
     for key, views in sets.items():
-        ups = {k: np.ascontiguousarray(_upright(v, "left")) for k, v in views.items()}
+        ups = _common_shape({k: np.ascontiguousarray(_upright(v, "left")) for k, v in views.items()})
         masks = {k: segment_finger(v.astype(np.float32) / 255.0, cfg)[0] for k, v in ups.items()}
         shape = shape_from_silhouette(masks[0], masks[1], masks[2], pixel_mm=DS1_PIXEL_MM)
-        depths = {0: shape.depth_front, 1: shape.depth_right, 2: shape.depth_left}
-        fig_rows.append((key, ups, depths))
-        b_over_a = np.nanmedian(shape.b / shape.a)
-        print(f"{key}: median b/a {b_over_a:.2f}, median a {np.nanmedian(shape.a):.2f} mm, "
-              f"axis x {shape.axis_x_mm:.1f} mm")
+        swapped = shape_from_silhouette(masks[0], masks[2], masks[1], pixel_mm=DS1_PIXEL_MM)
+        sources = {
+            "sfs": {0: shape.depth_front, 1: shape.depth_right, 2: shape.depth_left},
+            "sfs_swapped": {1: swapped.depth_left, 2: swapped.depth_right},
+        }
+        fig_rows.append((key, ups, sources["sfs"]))
+        print(f"{key}: median b/a {np.nanmedian(shape.b / shape.a):.2f}, median a "
+              f"{np.nanmedian(shape.a):.2f} mm, axis x {shape.axis_x_mm:.1f} mm")
         for k in (0, 1, 2):
             try:
                 prep = preprocess(ups[k].astype(np.float32) / 255.0)
             except Exception as exc:  # noqa: BLE001 - report and go on
                 print(f"  view {k}: preprocess failed: {exc}")
                 continue
-            d = to_preprocessed(np.where(np.isfinite(depths[k]), depths[k], np.nan).astype(np.float32),
-                                prep.transform, prep.shape)
-            m = prep.mask & np.isfinite(d)
-            m = ndi.binary_erosion(m, iterations=2)
-            dd = np.where(m, d, np.nan)
-            gy, gx = np.gradient(np.where(np.isfinite(dd), dd, 0.0))
-            valid = m & ndi.binary_erosion(m, iterations=1)
-            g = np.stack([np.where(valid, gx, np.nan), np.where(valid, gy, np.nan)]).astype(np.float32)
+            prior_d, prior_g = ellipse_prior(prep.mask, 0.8, pixel_mm=PIXEL_MM)
+            inputs = {"prior": (prior_d, prior_g, prep.mask & np.isfinite(prior_g).all(0))}
+            for name, depths in sources.items():
+                if k in depths:
+                    inputs[name] = _depth_gradient_in_prep(depths[k], prep)
             line = []
-            for method in spreads:
-                r = unwarp(prep.image, g, valid, method, depth=dd)
-                ps = period_spread(r.image, r.mask)
-                spreads[method].append(ps)
-                line.append(f"{method}={ps:.4f}")
+            for name, (dd, g, valid) in inputs.items():
+                for method in methods:
+                    if method == "raw" and name != "prior":
+                        continue
+                    r = unwarp(prep.image, g, valid, method, depth=dd)
+                    ps = period_spread(r.image, r.mask)
+                    spreads.setdefault((name if method != "raw" else "-", method), []).append(ps)
+                    line.append(f"{method if method == 'raw' else name + ':' + method}={ps:.4f}")
             print(f"  view {k} period spread: " + " ".join(line))
-    for method, v in spreads.items():
-        if v:
-            print(f"ds1 period spread median {method}: {np.median(v):.4f} (n={len(v)})")
+    print("ds1 period spread, median over views (raw vs unwarped with each gradient source):")
+    for (name, method), v in spreads.items():
+        print(f"  {name:12s} {method:14s} {np.median(v):.4f}  (n={len(v)})")
     if figure is not None and fig_rows:
         import matplotlib
 

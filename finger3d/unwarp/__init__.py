@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ..config import UnwarpConfig
+from ..units import PIXEL_MM
 from .arclength import forward_cylindrical, forward_ellipsoidal, forward_raw
 from .maps import invert_separable, place_in_print, render
 from .result import UnwarpResult
@@ -58,8 +59,11 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
         raise ValueError(f"unknown unwarp method {method!r}; expected one of {', '.join(METHODS)}")
     cfg = config or UnwarpConfig()
     t0 = time.perf_counter()
-    gradient = np.asarray(gradient)
+    gradient = np.asarray(gradient, np.float32)
     mask = np.asarray(mask, bool) & np.isfinite(gradient).all(0)
+    if cfg.max_slope is not None:  # the silhouette of an ellipse has infinite slope: cap the
+        lim = np.float32(cfg.max_slope * PIXEL_MM)   # arc length one pixel can stand for
+        gradient = np.clip(gradient, -lim, lim)
     if not mask.any():
         raise ValueError("empty mask: nothing to unwarp")
     if start is None and method != "raw":
