@@ -160,6 +160,26 @@ def to_input(map_: np.ndarray, transform: np.ndarray, input_shape: tuple[int, in
 # --------------------------------------------------------------------------------------------
 # segmentation
 # --------------------------------------------------------------------------------------------
+def _dilate(mask_u8: np.ndarray, r: float) -> np.ndarray:
+    """Dilation by a disk of radius ``r`` px (distance transform: cost independent of r)."""
+    return (cv2.distanceTransform(1 - mask_u8, cv2.DIST_L2, cv2.DIST_MASK_5) <= r).astype(np.uint8)
+
+
+def _erode(mask_u8: np.ndarray, r: float) -> np.ndarray:
+    """Erosion by a disk of radius ``r`` px; outside the image counts as inside the mask."""
+    padded = cv2.copyMakeBorder(mask_u8, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+    d = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_5)[1:-1, 1:-1]
+    return (d > r).astype(np.uint8)
+
+
+def _open(mask_u8: np.ndarray, r: float) -> np.ndarray:
+    return _dilate(_erode(mask_u8, r), r)
+
+
+def _close(mask_u8: np.ndarray, r: float) -> np.ndarray:
+    return _erode(_dilate(mask_u8, r), r)
+
+
 def _largest_filled(binary: np.ndarray) -> np.ndarray:
     """The largest external contour of a uint8 0/1 image, drawn filled (holes filled)."""
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -232,10 +252,7 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndar
         r = int(round(0.04 * np.sqrt(float(np.count_nonzero(mask)))))
     r = int(max(r, 0))
     if r > 0 and mask.any():
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)         # spurs, bridges to blobs
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k, borderType=cv2.BORDER_REPLICATE)
-        mask = _largest_filled(mask)
+        mask = _largest_filled(_close(_open(mask, r), r))       # spurs, bridges, notches
     return mask.astype(bool), (1.0 - thr if flipped else thr)
 
 
