@@ -73,6 +73,8 @@ class Reconstruction:
     timings : seconds per stage (``load``, ``preprocess``, ``network``, ``integration``,
         ``unwarp:<method>`` once computed); stages reused by :meth:`rerun` keep the time they
         took when they ran, and are listed in ``reused``
+    cpu_seconds : CPU seconds per stage (the whole process, all threads: on a busy machine the
+        wall-clock ``timings`` grow, these much less)
     """
 
     input_image: np.ndarray
@@ -83,12 +85,16 @@ class Reconstruction:
     source: str | None = None
     timings: dict[str, float] = field(default_factory=dict)
     reused: tuple[str, ...] = ()
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
     _unwarps: dict[str, Any] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    _method_locks: dict[str, threading.Lock] = field(default_factory=dict, repr=False, compare=False)
+    _mesh: Any = field(default=None, repr=False, compare=False)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state.pop("_lock", None)  # locks do not pickle (Dask, process pools)
+        state["_method_locks"] = {}
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -174,10 +180,13 @@ class Reconstruction:
         nonparametric, rotate, rotate+unwarp.
         """
         method = check_unwarp_method(method)
-        with self._lock:
+        with self._lock:  # one lock per method: a slow method does not block the others
+            if method in self._unwarps:
+                return self._unwarps[method]
+            lock = self._method_locks.setdefault(method, threading.Lock())
+        with lock:
             if method not in self._unwarps:
-                key = f"unwarp:{method}"
-                with _stage(key, self.source, self.timings):
+                with _stage(f"unwarp:{method}", self.source, self.timings, self.cpu_seconds):
                     from .unwarp import unwarp
 
                     self._unwarps[method] = unwarp(
@@ -193,14 +202,21 @@ class Reconstruction:
     def mesh(self, texture: np.ndarray | None = None):
         """The surface as a ``trimesh.Trimesh`` in mm, vertex-coloured with the (grey) photo.
 
-        ``texture`` defaults to the un-enhanced grey image in the preprocessed frame.
+        ``texture`` (preprocessed frame) defaults to the un-enhanced grey image; that default
+        mesh is built once and a copy returned on each call.
         """
         from .surface.mesh import depth_to_mesh
 
+        if texture is None and self._mesh is not None:
+            return self._mesh.copy()
         with _stage("mesh", self.source, None):
-            return depth_to_mesh(self.depth, self.mask,
+            mesh = depth_to_mesh(self.depth, self.mask,
                                  texture=self.grey if texture is None else texture,
                                  pixel_mm=PIXEL_MM)
+        if texture is None:
+            self._mesh = mesh
+            return mesh.copy()
+        return mesh
 
     # ---- re-running after a config change -------------------------------------------------
     def rerun(self, config: PipelineConfig) -> "Reconstruction":
@@ -214,28 +230,37 @@ class Reconstruction:
         if first == "preprocess":
             return _run(self.input_image, config, self.source, load_seconds=self.timings.get("load", 0.0))
         timings = {k: v for k, v in self.timings.items() if not k.startswith("unwarp:")}
+        cpu = {k: v for k, v in self.cpu_seconds.items() if not k.startswith("unwarp:")}
         network, integration = self.network, self.integration
-        reused = ["load", "preprocess"]
+        reused = ["load", "preprocess", "finger_check"]
         if first == "network":
-            network = _run_network(self.prep, config.network, self.source, timings)
+            network = _run_network(self.prep, config.network, self.source, timings, cpu)
         else:
             reused.append("network")
         if first in ("network", "integration"):
-            integration = _run_integration(self.prep, network, config.integration, self.source, timings)
+            integration = _run_integration(self.prep, network, config.integration, self.source,
+                                           timings, cpu)
         else:
             reused.append("integration")
         rec = Reconstruction(self.input_image, self.prep, network, integration, config, self.source,
-                             timings, tuple(reused))
+                             timings, tuple(reused), cpu_seconds=cpu)
         if first is None:  # identical config: the unwarps are still valid
             rec._unwarps = dict(self._unwarps)
             rec.timings.update({k: v for k, v in self.timings.items() if k.startswith("unwarp:")})
+            rec.cpu_seconds.update({k: v for k, v in self.cpu_seconds.items() if k.startswith("unwarp:")})
         return rec
 
 
 def first_changed_stage(old: PipelineConfig, new: PipelineConfig) -> str | None:
-    """The first pipeline stage whose config differs: preprocess, network, integration, unwarp."""
+    """The first pipeline stage whose config differs: preprocess, network, integration, unwarp.
+
+    The network's thread count does not change its output, so it does not count as a change.
+    """
     for name in ("preprocess", "network", "integration", "unwarp"):
-        if getattr(old, name) != getattr(new, name):
+        a, b = getattr(old, name), getattr(new, name)
+        if name == "network":
+            a, b = dataclasses.replace(a, threads=1), dataclasses.replace(b, threads=1)
+        if a != b:
             return name
     return None
 
@@ -277,27 +302,29 @@ def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstr
 
 
 def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_seconds: float) -> Reconstruction:
-    timings = {"load": float(load_seconds)}
+    timings, cpu = {"load": float(load_seconds)}, {}
     check_not_blank(image, name)
-    prep = _run_preprocess(image, config, name, timings)
-    network = _run_network(prep, config.network, name, timings)
-    integration = _run_integration(prep, network, config.integration, name, timings)
-    return Reconstruction(image, prep, network, integration, config, name, timings)
+    prep = _run_preprocess(image, config, name, timings, cpu)
+    network = _run_network(prep, config.network, name, timings, cpu)
+    integration = _run_integration(prep, network, config.integration, name, timings, cpu)
+    return Reconstruction(image, prep, network, integration, config, name, timings, cpu_seconds=cpu)
 
 
-def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None, timings: dict):
-    with _stage("preprocess", name, timings):
+def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None, timings: dict,
+                    cpu: dict | None = None):
+    with _stage("preprocess", name, timings, cpu):
         from .preprocess import preprocess
 
         prep = preprocess(image, config.preprocess)
-    with _stage("finger_check", name, timings):
+    with _stage("finger_check", name, timings, cpu):
         check_finger(prep.image, prep.mask, name)
     return prep
 
 
-def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict):
+def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict,
+                 cpu: dict | None = None):
     estimator = get_estimator(config)
-    with _stage("network", name, timings):
+    with _stage("network", name, timings, cpu):
         out = estimator.predict(prep.image, prep.mask)
         # pin the NaN-outside-the-mask convention whatever the network returns there
         masked = {attr: _nan_outside(getattr(out, attr), prep.mask)
@@ -318,8 +345,9 @@ def _nan_outside(arr: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _run_integration(prep, network, config: IntegrationConfig, name: str | None, timings: dict):
-    with _stage("integration", name, timings):
+def _run_integration(prep, network, config: IntegrationConfig, name: str | None, timings: dict,
+                     cpu: dict | None = None):
+    with _stage("integration", name, timings, cpu):
         from .surface.integrate import integrate
 
         start = _centroid_start(prep.mask) if config.start == "centroid" else None
@@ -336,9 +364,11 @@ def _centroid_start(mask: np.ndarray) -> tuple[float, float]:
 
 
 @contextmanager
-def _stage(stage: str, name: str | None, timings: dict | None) -> Iterator[None]:
-    """Time a stage into ``timings[stage]`` (s); turn unexpected errors into ProcessingError."""
-    t0 = time.perf_counter()
+def _stage(stage: str, name: str | None, timings: dict | None,
+           cpu: dict | None = None) -> Iterator[None]:
+    """Time a stage into ``timings[stage]`` (wall s) and ``cpu[stage]`` (CPU s of the whole
+    process, all threads); turn unexpected errors into ProcessingError naming the file."""
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         yield
     except Finger3DError as err:
@@ -354,6 +384,8 @@ def _stage(stage: str, name: str | None, timings: dict | None) -> Iterator[None]
     finally:
         if timings is not None:
             timings[stage] = time.perf_counter() - t0
+        if cpu is not None:
+            cpu[stage] = time.process_time() - c0
 
 
 # --------------------------------------------------------------------------------------------

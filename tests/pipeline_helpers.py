@@ -61,7 +61,7 @@ def ramp_image(shape=(480, 640)) -> np.ndarray:
     return np.tile(np.linspace(0, 255, w, dtype=np.float32), (h, 1)).astype(np.uint8)
 
 
-def untrained_weights(path: Path) -> Path:
+def untrained_weights(path: Path, seed: int = 0) -> Path:
     """A valid but untrained (seeded) network weights file: exercises the plumbing of the whole
     pipeline without the shipped weights (its maps are meaningless)."""
     import torch
@@ -69,7 +69,7 @@ def untrained_weights(path: Path) -> Path:
     from finger3d.network.model import GradNet, ModelSpec
     from finger3d.network.weights import save_weights
 
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
     return save_weights(GradNet(ModelSpec()), path)
 
 

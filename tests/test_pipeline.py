@@ -6,6 +6,7 @@ import dataclasses
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -93,16 +94,21 @@ def test_rerun_runs_only_downstream_stages(rec, config):
     r = rec.rerun(integ)
     assert r.prep is rec.prep and r.network is rec.network
     assert r.integration is not rec.integration and r.integration.method == "two_path"
-    assert r.unwarped_methods == () and r.reused == ("load", "preprocess", "network")
+    assert r.unwarped_methods == () and r.reused == ("load", "preprocess", "finger_check", "network")
     assert r.config is integ
 
     unw = dataclasses.replace(config, unwarp=UnwarpConfig(output_margin_px=3))
     r = rec.rerun(unw)
     assert r.integration is rec.integration and r.unwarped_methods == ()
 
-    net = dataclasses.replace(config, network=dataclasses.replace(config.network, threads=1))
+    threads = dataclasses.replace(config, network=dataclasses.replace(config.network, threads=1))
+    assert rec.rerun(threads).network is rec.network  # thread count does not change the output
+
+    other = untrained_weights(Path(str(config.network.weights)).with_name("other.pt"), seed=1)
+    net = dataclasses.replace(config, network=dataclasses.replace(config.network, weights=other))
     r = rec.rerun(net)
     assert r.prep is rec.prep and r.network is not rec.network
+    assert r.integration is not rec.integration
 
     pre = dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess,
                                                                      clahe_clip_limit=3.0))
@@ -121,6 +127,7 @@ def test_to_input_goes_back_to_the_photo(rec):
 @needs_mesh
 def test_mesh_in_mm_with_vertex_colours(rec):
     mesh = rec.mesh()
+    assert rec.mesh() is not mesh and len(rec.mesh().vertices) == len(mesh.vertices)  # cached copy
     assert len(mesh.vertices) > 100 and len(mesh.faces) > 100
     ext = mesh.bounds[1] - mesh.bounds[0]
     h, w = rec.mask.shape
@@ -182,3 +189,32 @@ def test_reconstruction_pickles(rec):
     np.testing.assert_array_equal(np.nan_to_num(back.depth), np.nan_to_num(rec.depth))
     assert back.unwarped_methods == rec.unwarped_methods
     back.unwarp("cylindrical")  # the lock is rebuilt
+
+
+def test_a_slow_unwarp_does_not_block_another_method(config):
+    import time as _time
+
+    r = finger3d.reconstruct(contactless_sample(), config)
+    started = threading.Event()
+    import finger3d.unwarp as uw
+
+    real = uw.unwarp
+
+    def slow(image, gradient, mask, method, *a, **k):
+        if method == "nonparametric":
+            started.set()
+            _time.sleep(2.0)
+        return real(image, gradient, mask, method, *a, **k)
+
+    uw.unwarp = slow
+    try:
+        t = threading.Thread(target=r.unwarp, args=("nonparametric",))
+        t.start()
+        started.wait(30)
+        t0 = _time.perf_counter()
+        r.unwarp("raw")
+        assert _time.perf_counter() - t0 < 1.9
+        t.join()
+    finally:
+        uw.unwarp = real
+    assert set(r.unwarped_methods) == {"raw", "nonparametric"}

@@ -57,24 +57,27 @@ def time_stages(image, config, repeats: int, nonparametric_repeats: int) -> dict
     rec.unwarp("ellipsoidal")
     runs: list[dict[str, float]] = []
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rec = reconstruct(image, config)
         rec.unwarp("ellipsoidal")
-        wall = time.perf_counter() - t0
-        runs.append({**rec.timings, "wall": wall})
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        runs.append({**rec.timings, "wall": wall, "cpu": cpu,
+                     **{f"cpu:{k}": v for k, v in rec.cpu_seconds.items()}})
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+    def rows(prefix: str) -> dict[str, float]:
+        g = lambda k: med.get(prefix + k, 0.0)  # noqa: E731
+        return {"preprocessing": (0.0 if prefix else g("load")) + g("preprocess") + g("finger_check"),
+                "gradient estimation": g("network"), "reconstruction": g("integration"),
+                "unwarping": g("unwarp:ellipsoidal"), "overall": med["cpu" if prefix else "wall"]}
+
     out = {
         "preprocessed_shape": list(rec.mask.shape),
         "input_shape": list(rec.input_shape),
         "runs": runs,
         "median": med,
-        "rows": {
-            "preprocessing": med["load"] + med["preprocess"] + med.get("finger_check", 0.0),
-            "gradient estimation": med["network"],
-            "reconstruction": med["integration"],
-            "unwarping": med["unwarp:ellipsoidal"],
-            "overall": med["wall"],
-        },
+        "rows": rows(""),
+        "cpu_rows": rows("cpu:"),
         "reconstruction+ellipsoidal": statistics.median(
             r["integration"] + r["unwarp:ellipsoidal"] for r in runs),
     }
@@ -130,22 +133,26 @@ def run(args: argparse.Namespace) -> int:
     stages = time_stages(str(image_path), config, args.repeats, args.nonparametric_repeats)
     h, w = stages["preprocessed_shape"]
     print(f"preprocessed frame {w}x{h} px (goals are for ~640x480)\n")
-    print(f"{'step':<34}{'ours (s)':>10}{'paper (s)':>11}{'goal (s)':>10}  met")
+    print(f"{'step':<34}{'wall (s)':>10}{'CPU (s)':>9}{'paper (s)':>11}{'goal (s)':>10}  met (wall)")
     goal_rows = {"overall": GOALS["overall"]}
     for row, paper in PAPER_SECONDS.items():
         ours = stages["rows"][row]
         goal = goal_rows.get(row)
         met = "" if goal is None else ("yes" if ours <= goal else "NO")
-        print(f"{row:<34}{_fmt(ours):>10}{paper:>11.2f}{_fmt(goal):>10}  {met}")
+        print(f"{row:<34}{_fmt(ours):>10}{_fmt(stages['cpu_rows'][row]):>9}{paper:>11.2f}"
+              f"{_fmt(goal):>10}  {met}")
     rpe = stages["reconstruction+ellipsoidal"]
-    print(f"{'reconstruction + ellipsoidal':<34}{_fmt(rpe):>10}{1.75:>11.2f}"
+    cpu_rpe = stages["cpu_rows"]["reconstruction"] + stages["cpu_rows"]["unwarping"]
+    print(f"{'reconstruction + ellipsoidal':<34}{_fmt(rpe):>10}{_fmt(cpu_rpe):>9}{1.75:>11.2f}"
           f"{GOALS['reconstruction+ellipsoidal']:>10.3f}  {'yes' if rpe <= GOALS['reconstruction+ellipsoidal'] else 'NO'}")
     if "nonparametric" in stages:
         npv = stages["nonparametric"]
-        print(f"{'non-parametric unwarp':<34}{_fmt(npv):>10}{PAPER_NONPARAMETRIC_S:>11.2f}"
+        print(f"{'non-parametric unwarp':<34}{_fmt(npv):>10}{'':>9}{PAPER_NONPARAMETRIC_S:>11.2f}"
               f"{GOALS['nonparametric']:>10.3f}  {'yes' if npv <= GOALS['nonparametric'] else 'NO'}")
     med = stages["median"]
     print("\nall stages (median s): " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
+    print("CPU = process CPU seconds (all threads; torch uses "
+          f"{config.network.threads}); 'preprocessing' wall includes reading the file")
 
     result = {"image": str(image_path), "load_average_start": load0, "stages": stages,
               "paper": PAPER_SECONDS, "goals": GOALS}
