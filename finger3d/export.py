@@ -36,7 +36,7 @@ import numpy as np
 
 from . import __version__
 from .io import _json_default, check_writable_dir, encode_png, write_bytes_atomic, write_json_atomic
-from .pipeline import Reconstruction, check_unwarp_method, weights_path
+from .pipeline import Reconstruction, check_unwarp_method, guarded_stage, weights_path
 from .units import PIXEL_MM, PRINT_PPI
 
 DONE_MARKER = ".done"
@@ -66,7 +66,8 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
     written atomically and the done marker last. Raises OutputError if the folder cannot be
     written (files of this export already written are then removed).
     """
-    files, report = render_outputs(rec, options)
+    with guarded_stage("export", rec.source, None):
+        files, report = render_outputs(rec, options)
     out = check_writable_dir(out_dir)
     written: list[Path] = []
     try:
@@ -100,8 +101,13 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
         info["period_spread"] = _period_spread(res.image, res.mask)
         if options.minutiae or options.nfiq2:
             t = time.perf_counter()
-            template, quality = minutiae(png, options.nfiq2)
-            if options.minutiae:
+            try:
+                template, quality = minutiae(png, options.nfiq2)
+            except Exception as exc:  # noqa: BLE001 - NBIS failing on one print keeps the rest
+                reason = f"{type(exc).__name__}: {exc}"[:160]
+                template, quality = None, {"score": None, "status": "unavailable", "reason": reason}
+                info["minutiae_error"] = reason
+            if options.minutiae and template is not None:
                 files[f"minutiae_{stem}.iso"] = bytes(template.to_iso())
                 files[f"minutiae_{stem}.xyt"] = template.to_xyt().encode()
                 info["minutiae"] = len(template)

@@ -186,7 +186,7 @@ class Reconstruction:
             lock = self._method_locks.setdefault(method, threading.Lock())
         with lock:
             if method not in self._unwarps:
-                with _stage(f"unwarp:{method}", self.source, self.timings, self.cpu_seconds):
+                with guarded_stage(f"unwarp:{method}", self.source, self.timings, self.cpu_seconds):
                     from .unwarp import unwarp
 
                     self._unwarps[method] = unwarp(
@@ -209,7 +209,7 @@ class Reconstruction:
 
         if texture is None and self._mesh is not None:
             return self._mesh.copy()
-        with _stage("mesh", self.source, None):
+        with guarded_stage("mesh", self.source, None):
             mesh = depth_to_mesh(self.depth, self.mask,
                                  texture=self.grey if texture is None else texture,
                                  pixel_mm=PIXEL_MM)
@@ -312,11 +312,11 @@ def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_secon
 
 def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None, timings: dict,
                     cpu: dict | None = None):
-    with _stage("preprocess", name, timings, cpu):
+    with guarded_stage("preprocess", name, timings, cpu):
         from .preprocess import preprocess
 
         prep = preprocess(image, config.preprocess)
-    with _stage("finger_check", name, timings, cpu):
+    with guarded_stage("finger_check", name, timings, cpu):
         check_finger(prep.image, prep.mask, name)
     return prep
 
@@ -324,7 +324,7 @@ def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None,
 def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict,
                  cpu: dict | None = None):
     estimator = get_estimator(config)
-    with _stage("network", name, timings, cpu):
+    with guarded_stage("network", name, timings, cpu):
         out = estimator.predict(prep.image, prep.mask)
         # pin the NaN-outside-the-mask convention whatever the network returns there
         masked = {attr: _nan_outside(getattr(out, attr), prep.mask)
@@ -347,7 +347,7 @@ def _nan_outside(arr: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 def _run_integration(prep, network, config: IntegrationConfig, name: str | None, timings: dict,
                      cpu: dict | None = None):
-    with _stage("integration", name, timings, cpu):
+    with guarded_stage("integration", name, timings, cpu):
         from .surface.integrate import integrate
 
         start = _centroid_start(prep.mask) if config.start == "centroid" else None
@@ -364,7 +364,7 @@ def _centroid_start(mask: np.ndarray) -> tuple[float, float]:
 
 
 @contextmanager
-def _stage(stage: str, name: str | None, timings: dict | None,
+def guarded_stage(stage: str, name: str | None, timings: dict | None,
            cpu: dict | None = None) -> Iterator[None]:
     """Time a stage into ``timings[stage]`` (wall s) and ``cpu[stage]`` (CPU s of the whole
     process, all threads); turn unexpected errors into ProcessingError naming the file."""

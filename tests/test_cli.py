@@ -154,3 +154,37 @@ def test_run_as_a_real_command(tmp_path, weights):
                            "--no-nfiq2"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "wrote" in proc.stdout and (out / ".done").is_file()
+
+
+@needs_stages
+def test_nbis_failure_keeps_the_run(tmp_path, weights, monkeypatch):
+    from finger3d.evaluation import matching
+
+    def broken(*a, **k):
+        raise RuntimeError("mindtct exploded")
+
+    monkeypatch.setattr(matching, "extract", broken)
+    out = tmp_path / "o"
+    assert main(["run", str(contactless_sample()), "--out", str(out), "--weights", str(weights),
+                 "--no-mesh", "--quiet"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert "mindtct exploded" in rep["prints"]["ellipsoidal"]["minutiae_error"]
+    assert rep["prints"]["ellipsoidal"]["nfiq2"]["status"] == "unavailable"
+    assert not (out / "minutiae_ellipsoidal.xyt").exists()
+
+
+@needs_stages
+def test_export_bug_is_a_processing_error_and_writes_nothing(tmp_path, weights, monkeypatch, capsys):
+    from finger3d import export
+
+    def broken(*a, **k):
+        raise ValueError("bad mesh")
+
+    monkeypatch.setattr(export, "depth_png", broken)
+    out = tmp_path / "o"
+    code = main(["run", str(contactless_sample()), "--out", str(out), "--weights", str(weights),
+                 "--no-mesh", "--no-minutiae", "--no-nfiq2"])
+    assert code == 9
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "export failed: ValueError: bad mesh" in err
+    assert os.listdir(out) == ["errors.jsonl"]
