@@ -85,13 +85,14 @@ def render_contact(master: MasterPrint, rng_or_seed, shape: tuple[int, int] = (4
                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.5)
     pressure = np.clip((1.0 - r_e ** 2) * (0.6 + 0.6 * params.pressure)
                        + 0.15 * smooth_noise(rng, shape, 60.0), 0.0, 1.2)
-    thr = 0.78 - 0.32 * pressure - 0.1 * (1.0 - params.dryness)
-    ink = np.clip((ridge - thr) / 0.12, 0.0, 1.0)
-    if params.dryness > 0.3:  # dry skin: broken ridges
-        pores = smooth_noise(rng, shape, 2.5)
-        ink = ink * np.clip((pores + 2.6 - 1.8 * params.dryness) / 0.6, 0.0, 1.0)
-    if params.dryness < 0.3:  # wet skin: ridges merge
-        ink = np.maximum(ink, cv2.GaussianBlur(ink, (0, 0), 1.5) * 1.3)
+    # ridge crests touch first; more pressure (and moisture) widens the contact of each ridge
+    thr = 0.72 - 0.3 * pressure - 0.08 * (1.0 - params.dryness)
+    ink = np.clip((ridge - thr) / 0.15, 0.0, 1.0)
+    if params.dryness > 0.6:  # dry skin: ridges break up into islands along the crests
+        spots = smooth_noise(rng, shape, 3.0)
+        ink = ink * np.clip((spots + 2.3 - 2.0 * (params.dryness - 0.6)) / 0.8, 0.0, 1.0)
+    if params.dryness < 0.25:  # wet skin: narrow valleys fill in a little
+        ink = np.clip(ink + 0.35 * cv2.GaussianBlur(ink, (0, 0), 1.2), 0.0, 1.0)
     ink = np.clip(ink, 0.0, 1.0) * mask
     ink = cv2.GaussianBlur(ink.astype(np.float32), (0, 0), 0.6)
     img = 0.93 - 0.8 * ink + 0.015 * rng.standard_normal(shape).astype(np.float32)

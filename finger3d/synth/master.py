@@ -36,8 +36,9 @@ PATTERN_PROBABILITIES = (0.05, 0.05, 0.33, 0.30, 0.27)
 class MasterPrint:
     """A flat ridge texture with its exact orientation and period maps (all at 500 ppi).
 
-    ``image``: float32 [0, 1], ridges dark (0), valleys bright (1), grey 0.5-ish outside the
-    ridge area. ``ridge``: float32 [0, 1] ridge height (1 on ridge crests) used for rendering.
+    ``image``: float32 [0, 1], the print: ridges dark (0), valleys and the outside of the print
+    area white (1). ``ridge``: float32 [0, 1] ridge height (1 on ridge crests) used as the skin
+    texture for rendering; it fades to a neutral 0.5 over ~1 mm outside the print area.
     ``orientation_deg``: ridge direction [0, 180) CCW on screen from +x. ``period_px``: local
     ridge period in master pixels. ``mask``: bool, the fingerprint area (rolled nail to nail).
     ``centre_xy``: pixel (x, y) of the pad centre (u = v = 0 mm). ``singularities``: list of
@@ -99,7 +100,7 @@ def orientation_field(shape: tuple[int, int], centre_xy: tuple[float, float], pa
     if pattern == "arch":
         # ridges follow y = c + A(c) exp(-x^2 / s^2), A growing toward the tip
         s = 6.0 + rng.uniform(-1.0, 2.0)
-        amp = 0.35 + 0.05 * np.clip(y + 4.0, 0.0, None)
+        amp = 0.6 + 0.08 * np.clip(y + 4.0, 0.0, None) + rng.uniform(0.0, 0.4)
         slope = -2.0 * amp * x / s**2 * np.exp(-(x / s) ** 2) * 4.0
         theta = np.arctan(slope)
     else:
@@ -113,7 +114,8 @@ def orientation_field(shape: tuple[int, int], centre_xy: tuple[float, float], pa
             # orient so that far-field ridges are horizontal
             theta -= 0.5 * (np.angle(-1e3j - (cores_mm[0][0] + 1j * cores_mm[0][1]))
                             - np.angle(-1e3j - (deltas_mm[0][0] + 1j * deltas_mm[0][1])))
-    theta += np.deg2rad(4.0) * smooth_noise(rng, shape, 120.0)
+    # smooth random deviations (stronger for arches, whose global model is the plainest)
+    theta += np.deg2rad(9.0 if pattern == "arch" else 4.0) * smooth_noise(rng, shape, 120.0)
     return np.mod(theta, np.pi)
 
 
@@ -144,9 +146,10 @@ class GaborGrowth:
     n_orientations: int = 16          # orientation bins over [0, pi)
     n_periods: int = 3                # period bins over the map's range
     sigma_per_period: float = 0.5     # isotropic envelope sigma / period
-    coarse_iterations: int = 6        # iterations at half resolution
+    coarse_iterations: int = 8        # iterations at half resolution
     fine_iterations: int = 2          # iterations at full resolution
-    seed_density: float = 0.004       # fraction of pixels that start as random spikes
+    seed_density: float = 0.0002      # fraction of (half-resolution) pixels seeded with spikes
+    gain: float = 2.0                 # saturation of the locally normalised response
     tile_px: int = 96                 # tile size of the filter bank application (full res)
 
 
@@ -207,6 +210,14 @@ def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
     return out
 
 
+def _normalise(r: np.ndarray, sigma: float, gain: float) -> np.ndarray:
+    """Saturate the filter response against its local RMS, so that growth fronts starting from
+    sparse seeds reach full amplitude at once (they then spread by a kernel radius per step)."""
+    rms = np.sqrt(cv2.GaussianBlur(r * r, (0, 0), sigma))
+    floor = 1e-4 * float(rms.max()) + 1e-12
+    return np.tanh(gain * r / (rms + floor)).astype(np.float32)
+
+
 def grow_ridges(theta: np.ndarray, period_px: np.ndarray, rng: np.random.Generator,
                 params: GaborGrowth = GaborGrowth()) -> np.ndarray:
     """Grow a ridge pattern in [-1, 1] (+1 = ridge crest) by iterated Gabor filtering.
@@ -222,15 +233,20 @@ def grow_ridges(theta: np.ndarray, period_px: np.ndarray, rng: np.random.Generat
     theta_h = 0.5 * np.arctan2(s2h, c2h)
     period_h = cv2.resize(period_px, (wh, hh), interpolation=cv2.INTER_AREA) / 2.0
     img = np.zeros((hh, wh), np.float32)
-    n_seed = max(1, int(params.seed_density * hh * wh))
-    img[rng.integers(0, hh, n_seed), rng.integers(0, wh, n_seed)] = rng.choice([-1.0, 1.0], n_seed)
+    # seeds on a jittered grid (no large empty gaps, so growth fronts meet everywhere in time)
+    spacing = 1.0 / np.sqrt(params.seed_density)
+    gy, gx = np.meshgrid(np.arange(spacing / 2, hh, spacing), np.arange(spacing / 2, wh, spacing),
+                         indexing="ij")
+    sy = np.clip(gy.ravel() + rng.uniform(-0.4, 0.4, gy.size) * spacing, 0, hh - 1).astype(int)
+    sx = np.clip(gx.ravel() + rng.uniform(-0.4, 0.4, gx.size) * spacing, 0, wh - 1).astype(int)
+    img[sy, sx] = rng.choice([-1.0, 1.0], sy.size)
     for _ in range(params.coarse_iterations):
         r = gabor_bank_filter(img, theta_h, period_h, params, params.tile_px // 2)
-        img = np.tanh(2.5 * r / (np.std(r) + 1e-9)).astype(np.float32)
+        img = _normalise(r, 0.6 * float(np.mean(period_h)), params.gain)
     img = cv2.resize(img, (w, h), interpolation=cv2.INTER_CUBIC)
     for _ in range(params.fine_iterations):
         r = gabor_bank_filter(img, theta, period_px, params, params.tile_px)
-        img = np.tanh(2.5 * r / (np.std(r) + 1e-9)).astype(np.float32)
+        img = _normalise(r, 0.6 * float(np.mean(period_px)), params.gain)
     return img
 
 
@@ -265,16 +281,21 @@ def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
     if mask is None:
         yy, xx = np.mgrid[0:h, 0:w]
         mask = ((xx - w / 2) / (0.48 * w)) ** 2 + ((yy - h / 2) / (0.48 * h)) ** 2 <= 1.0
-    ridge = 0.5 + 0.5 * ridge_pm
-    # fade the ridge contrast to zero over ~1 mm outside the fingerprint area
+    ridge_full = (0.5 + 0.5 * ridge_pm).astype(np.float32)
     dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5)
+    # texture for rendering: ridge contrast fades to neutral over ~1 mm outside the print area
     fade = np.clip(1.0 - dist / (1.0 / PRINT_PIXEL_MM), 0.0, 1.0).astype(np.float32)
-    ridge = (0.5 + (ridge - 0.5) * fade).astype(np.float32)
+    ridge = (0.5 + (ridge_full - 0.5) * fade).astype(np.float32)
+    # the print itself: ink contrast falls off over the outer 1.5 mm of the rolled area (the
+    # roll's pressure fades at the sides), white (no ink) outside
+    dist_in = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    edge = np.clip(dist_in / (1.5 / PRINT_PIXEL_MM), 0.0, 1.0).astype(np.float32)
+    image = (1.0 - ridge_full * edge).astype(np.float32)
     sing = [("core", centre_xy[0] + cx / PRINT_PIXEL_MM, centre_xy[1] - cy / PRINT_PIXEL_MM)
             for cx, cy in cores]
     sing += [("delta", centre_xy[0] + dx / PRINT_PIXEL_MM, centre_xy[1] - dy / PRINT_PIXEL_MM)
              for dx, dy in deltas]
-    return MasterPrint(image=(1.0 - ridge).astype(np.float32), ridge=ridge,
+    return MasterPrint(image=image, ridge=ridge,
                        orientation_deg=np.rad2deg(theta).astype(np.float32) % 180.0,
                        period_px=period, mask=mask.astype(bool), centre_xy=tuple(map(float, centre_xy)),
                        pattern=pattern, mean_period_mm=float(mean_period_mm), singularities=sing)
