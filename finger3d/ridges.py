@@ -227,13 +227,17 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
                   step_px: int | None = None,
                   min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                   max_period_px: float = DEFAULT_MAX_PERIOD_PX,
-                  min_coverage: float = 0.5, whitening: float | None = None) -> BlockSpectra:
+                  min_coverage: float = 0.5, whitening: float | None = None,
+                  octave_ratio: float = 0.35) -> BlockSpectra:
     """Local Fourier analysis on overlapping blocks (all blocks in one batched FFT).
 
     Each block of ``block_px`` x ``block_px`` px whose mask coverage is at least ``min_coverage``
     is normalised, multiplied by a Gaussian window (sigma = block/5) and Fourier transformed; the
     peak of the power spectrum between the frequencies 1/max_period and 1/min_period gives the
     local period (1 / radial frequency) and orientation (perpendicular to the wave vector).
+    ``whitening``: None = divide by a power law fitted to the mean spectrum, a number = by
+    |f|^-whitening. ``octave_ratio``: take half the peak's wave vector (the fundamental) when
+    its power is at least this share of the peak's (0 = never).
     """
     img = _as_float(image)
     m = _as_mask(mask, img.shape)
@@ -291,6 +295,15 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
     lxp = np.log(power[n, ky, np.minimum(kx + 1, nh - 1)] + 1e-20)
     fy = (fyv[ky] * b + _parabola(lym, l0, lyp)) / b
     fx = (kx + _parabola(lxm, l0, lxp)) / b
+    if octave_ratio > 0:
+        # octave errors: a peak that is the 2nd harmonic of a non-sinusoidal ridge profile (or
+        # of pores along the ridges) has its fundamental at half the wave vector; take that when
+        # its (whitened) power is at least octave_ratio x the peak's and it is in band
+        hy, hx = fy * b / 2.0, fx * b / 2.0                      # half wave vector, bins
+        sub = _bilinear_power(power, hy, hx, b)
+        fh = np.hypot(hx, hy) / b
+        use = (sub >= octave_ratio * power[n, ky, kx]) & (fh >= 1.0 / max_period_px)
+        fy, fx = np.where(use, fy / 2.0, fy), np.where(use, fx / 2.0, fx)
     freq = np.hypot(fx, fy)
     # the whitening k^-slope shifts the log-parabola vertex of a window-smoothed peak outwards by
     # -slope * sigma_k^2 / k (sigma_k: spectral width of the Gaussian window, in bins); undo it
@@ -320,6 +333,20 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
     orient[sel_r, sel_c] = o
     quality[sel_r, sel_c] = q
     return out
+
+
+def _bilinear_power(power: np.ndarray, ky: np.ndarray, kx: np.ndarray, b: int) -> np.ndarray:
+    """Power of each block (n, b, b/2+1 rfft layout) at fractional bins (ky wraps, kx >= 0)."""
+    n = np.arange(power.shape[0])
+    nh = power.shape[2]
+    y0, x0 = np.floor(ky).astype(int), np.floor(kx).astype(int)
+    wy, wx = ky - y0, kx - x0
+    x0c, x1c = np.clip(x0, 0, nh - 1), np.clip(x0 + 1, 0, nh - 1)
+    p00 = power[n, y0 % b, x0c]
+    p01 = power[n, y0 % b, x1c]
+    p10 = power[n, (y0 + 1) % b, x0c]
+    p11 = power[n, (y0 + 1) % b, x1c]
+    return (1 - wy) * ((1 - wx) * p00 + wx * p01) + wy * ((1 - wx) * p10 + wx * p11)
 
 
 def coarse_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,

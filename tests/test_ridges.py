@@ -158,3 +158,15 @@ def test_speed_640x480():
         dt = time.perf_counter() - t
         print(f"{dt * 1e3:.1f} ms")
         assert dt < 0.1
+
+
+def test_strong_second_harmonic_gives_the_fundamental():
+    """Narrow ridges with pores: the 2nd harmonic can out-power the fundamental; the estimate
+    must stay at the fundamental (octave check in block_spectra)."""
+    yy, xx = np.mgrid[0:256, 0:256].astype(np.float64)
+    ph = 2 * np.pi * (xx * 0.8 + yy * 0.6) / 12.0
+    img = (0.5 + 0.15 * np.cos(ph) + 0.15 * np.cos(2 * ph)).astype(np.float32)
+    img += np.random.default_rng(0).normal(0, 0.03, img.shape).astype(np.float32)
+    assert abs(ridges.mean_ridge_period(img, None, "fourier") / 12.0 - 1) < 0.03
+    bs = ridges.block_spectra(img, None, 48, octave_ratio=0.0)
+    assert abs(np.nanmedian(bs.period) / 6.0 - 1) < 0.05      # without the check: the harmonic
