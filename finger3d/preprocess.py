@@ -8,18 +8,23 @@ image cropped to the finger with a margin.
 
 Steps (every parameter is a field of ``PreprocessConfig``):
 
-1. *Segmentation*: Gaussian blur, a global threshold (Otsu or a fixed grey level), the largest
-   external contour drawn filled (holes filled), a morphological open/close to smooth the border.
-2. *Enhancement*: CLAHE (OpenCV), background set to 0.
-3. *Scale*: the mean ridge period inside a disk centred at the finger's centroid covering
-   ``central_disk_fraction`` of the finger area (``ridges.mean_ridge_period``, x-signature or
-   local Fourier); scale = target period / measured period.
-4. *Yaw*: the finger's long axis from the mask moments, refined by a least-squares line through
-   the mid-points of the chords across the finger (the paper's row mid-points, taken in a frame
-   where the finger is already roughly vertical, so any input orientation works); the fingertip
-   is the end that the image border does not cut, or else the narrower (rounded) end.
+1. *Segmentation* (on a copy at most ``analysis_max_side_px`` long): Gaussian blur of about
+   half a ridge period, a global threshold (Otsu or a fixed grey level), hysteresis into the
+   dim shaded rim, the largest external contour drawn filled (holes filled), an open/close to
+   smooth the border; the mask is brought back to full resolution by its 0.5 level.
+2. *Enhancement*: CLAHE (OpenCV) on the finger's bounding box, background set to 0.
+3. *Yaw*: the finger's long axis from the mask moments, refined by a robust least-squares line
+   through the mid-points of the chords across the finger (the paper's row mid-points, taken in
+   a frame where the finger is already roughly vertical, so any input orientation works; chords
+   cut by the image border or narrowed by the rounded tip are left out); the fingertip is the
+   end that the image border does not cut, or else the narrower (rounded) end.
+4. *Scale*: the mean ridge period inside a disk covering ``central_disk_fraction`` of the
+   finger, centred at its centroid (``central_disk``: the "finger" is the distal part within
+   ``distal_length_widths`` widths of the tip, so that a visible joint or second phalanx does
+   not pull the disk off the pad), by ``ridges.mean_ridge_period`` (local Fourier or Hong's
+   x-signature); scale = target period / measured period.
 5. *Warp*: one affine ``transform`` (2x3, input px -> preprocessed px, acting on (x, y, 1) like
-   ``cv2.warpAffine``) made of the scale, the rotation about the centroid and the crop.
+   ``cv2.warpAffine``) made of the scale, the rotation about the mask centroid and the crop.
 
 Yaw convention: ``yaw_deg`` is the angle, in degrees counter-clockwise *as seen on screen*, from
 "fingertip up" to the fingertip direction in the input image: a fingertip pointing left has yaw
@@ -40,8 +45,8 @@ from .config import PreprocessConfig
 from .errors import ConfigError, NoFingerError
 from .ridges import coarse_ridge_period, mean_ridge_period, orientation_field
 
-__all__ = ["Preprocessed", "preprocess", "segment_finger", "finger_axis", "to_input",
-           "to_preprocessed"]
+__all__ = ["FingerAxis", "Preprocessed", "central_disk", "finger_axis", "preprocess",
+           "segment_finger", "to_input", "to_preprocessed"]
 
 
 @dataclass

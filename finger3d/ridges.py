@@ -379,9 +379,9 @@ def coarse_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
     patches -= patches.mean(axis=(1, 2), keepdims=True)
     g1 = np.hanning(b).astype(np.float32)
     patches *= g1[:, None] * g1[None, :]
-    spec = sp_fft.fft2(patches)
+    spec = sp_fft.rfft2(patches)                                       # half plane suffices
     f = np.fft.fftfreq(b)
-    fr = np.hypot(f[:, None], f[None, :]) * b                          # radius in bins
+    fr = np.hypot(f[:, None], (np.arange(b // 2 + 1) / b)[None, :]) * b  # radius in bins
     power = (spec.real ** 2 + spec.imag ** 2).mean(axis=0)
     nbin = b // 2
     idx = np.round(fr).astype(int)

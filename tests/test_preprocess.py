@@ -113,6 +113,15 @@ def test_made_up_finger_period_methods(method, period):
     assert abs(out / 10.0 - 1) < 0.04
 
 
+def test_tip_from_shape_when_no_end_is_cut():
+    """Both ends inside the image: the rounded end is the tip (the other end is cut square)."""
+    img = made_up_finger(-90.0, shape=(480, 800), width=180)   # tip to the right
+    img[:, :120] = 0.05                                          # square base, off the border
+    p = preprocess(img)
+    assert p.tip_evidence == "shape"
+    assert abs(wrap180(p.yaw_deg + 90.0)) < 1.5
+
+
 def test_overrides_tip_and_yaw():
     img = made_up_finger(90.0)
     p = preprocess(img, PreprocessConfig(tip_direction="right"))   # wrong on purpose
