@@ -474,7 +474,10 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
     _check_config(cfg)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    img = as_float_image(image)
+    img = np.asarray(image)
+    if not (img.dtype == np.float32 and img.ndim == 2 and img.size
+            and 0.0 <= float(img.min()) and float(img.max()) <= 1.0):
+        img = as_float_image(image)                      # converts, or raises on NaN / shape
     h, w = img.shape
     lo, hi = np.percentile(img[::4, ::4], [1, 99])
     if hi - lo < cfg.min_contrast:
@@ -666,10 +669,15 @@ def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, floa
                                period_hint_px=p0 * fx if np.isfinite(p0) else None)
     if not np.isfinite(period):
         return period, 0.0
-    _, coh = orientation_field(sub, msub, gradient_sigma_px=max(period / 8.0, 0.5),
+    # coherence on the disk's box plus two periods (the tensor smoothing reaches ~one period)
+    m_ = int(np.ceil(dr + 2.0 * period))
+    ya, yb = max(int(dcy) - m_, 0), min(int(dcy) + m_ + 1, sub.shape[0])
+    xa, xb = max(int(dcx) - m_, 0), min(int(dcx) + m_ + 1, sub.shape[1])
+    _, coh = orientation_field(sub[ya:yb, xa:xb], msub[ya:yb, xa:xb],
+                               gradient_sigma_px=max(period / 8.0, 0.5),
                                smoothing_sigma_px=period, return_coherence=True)
     period = period / np.sqrt(fx * fy)
-    yy, xx = np.ogrid[0:sub.shape[0], 0:sub.shape[1]]
-    in_disk = msub & (((xx - dcx) ** 2 + (yy - dcy) ** 2) <= dr * dr)
+    yy, xx = np.ogrid[ya:yb, xa:xb]
+    in_disk = msub[ya:yb, xa:xb] & (((xx - dcx) ** 2 + (yy - dcy) ** 2) <= dr * dr)
     vals = coh[in_disk & np.isfinite(coh)]
     return period, float(vals.mean()) if vals.size else 0.0
