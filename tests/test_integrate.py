@@ -81,3 +81,17 @@ def test_synthetic_true_gradient(view):
         truth = t["depth"] - t["depth"][r.start_xy[1], r.start_xy[0]]
         assert _rmse(r.depth, truth, valid) < 0.1, method
         assert _rmse(r.depth, truth, no_margin) < 0.005, method
+
+
+@pytest.mark.benchmark
+def test_benchmark_least_squares_640x480(surf):
+    """Timing (not run by default: -m benchmark). Goal <= 50 ms on one core."""
+    import time
+
+    times = []
+    for _ in range(5):
+        t0 = time.process_time()
+        integrate(surf.gradient[0], surf.gradient[1], surf.mask, "least_squares")
+        times.append(time.process_time() - t0)
+    print(f"least_squares 640x480: median CPU {np.median(times) * 1e3:.1f} ms")
+    assert np.median(times) < 1.0

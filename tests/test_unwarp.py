@@ -157,3 +157,18 @@ def test_synthetic_roll_sign(synth_views):
         roll = estimate_roll(t["depth"], valid)
         true_roll = truth.meta["pose"]["roll_deg"]
         assert np.sign(roll) == np.sign(true_roll) and abs(roll - true_roll) < 20.0
+
+
+@pytest.mark.benchmark
+def test_benchmark_ellipsoidal_640x480(cyl):
+    """Timing (not run by default: -m benchmark). Goal <= 15 ms maps + remap on one core."""
+    import time
+
+    s, img = cyl
+    times = []
+    for _ in range(7):
+        t0 = time.process_time()
+        unwarp(img, s.gradient, s.mask, "ellipsoidal", start=(240, 320))
+        times.append(time.process_time() - t0)
+    print(f"ellipsoidal 640x480: median CPU {np.median(times) * 1e3:.1f} ms")
+    assert np.median(times) < 0.2

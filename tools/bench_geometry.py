@@ -65,6 +65,33 @@ def similarity_rms_mm(u, v, ut, vt, valid) -> float:
     return f(u, v, ut, vt, valid)
 
 
+def surface_spread(results: dict, src_mask: np.ndarray, erode_px: int = 20) -> dict[str, float]:
+    """Period spread over the *same surface points* for several unwarps of one view.
+
+    The local period map of each print (``ridges.ridge_period_map``) is sampled at the forward
+    map (u, v) of the source pixels, over source pixels inside the source mask eroded by
+    ``erode_px`` where every print has a value; the spread is std / mean there. Unlike the
+    spread over the print area, this weights each piece of skin once, whatever its area in the
+    print (an unwarp enlarges the blurry flanks of a real photo).
+    """
+    from finger3d.ridges import ridge_period_map
+    from finger3d.unwarp.maps import _sample
+
+    core = ndi.binary_erosion(src_mask, iterations=erode_px)
+    samples = {}
+    for name, r in results.items():
+        pmap = ridge_period_map(r.image, r.mask)
+        u = np.where(core, np.nan_to_num(r.u), -1)
+        v = np.where(core, np.nan_to_num(r.v), -1)
+        val = cv2.remap(np.nan_to_num(pmap, nan=-1).astype(np.float32), u.astype(np.float32),
+                        v.astype(np.float32), cv2.INTER_NEAREST, borderValue=-1)
+        samples[name] = np.where(val > 0, val, np.nan)
+    common = core & np.all([np.isfinite(x) for x in samples.values()], axis=0)
+    if common.sum() < 100:
+        return {name: float("nan") for name in results}
+    return {name: float(np.std(x[common]) / np.mean(x[common])) for name, x in samples.items()}
+
+
 def rmse(a, b, region) -> float:
     e = (a - b)[region]
     e = e[np.isfinite(e)]
@@ -138,6 +165,7 @@ def section_synth(folder: Path, runs: int) -> None:
     spread: dict[tuple[str, str], list[float]] = {}
     ints: dict[str, list[tuple[float, float]]] = {"two_path": [], "least_squares": []}
     np_stats = []
+    sspread: dict[tuple[str, str], list[float]] = {}
     for (finger, cap), views in sets.items():
         for view, (img, truth) in views.items():
             prep, t, uv, valid = to_prep_frame(img, truth)
@@ -149,8 +177,10 @@ def section_synth(folder: Path, runs: int) -> None:
                 ints[method].append((rmse(r.depth, tz, valid), rmse(r.depth, tz, no_margin)))
             pose = "front" if view == "front" else "side"
             line = []
+            results = {}
             for method in METHODS:
                 r = unwarp(prep.image, g, valid, method, depth=t["depth"])
+                results[method] = r
                 ok = valid & np.isfinite(r.u)
                 e = similarity_rms_mm(r.u, r.v, uv[0], uv[1], ok)
                 ps = period_spread(r.image, r.mask)
@@ -161,6 +191,8 @@ def section_synth(folder: Path, runs: int) -> None:
                     np_stats.append((r.seconds, r.energy_initial, r.energy))
             roll = truth.meta.get("pose", {}).get("roll_deg")
             print(f"{finger} {cap} {view:5s} (roll {roll:+.1f}) uv RMS mm: " + " ".join(line))
+            for method, x in surface_spread(results, valid).items():
+                sspread.setdefault((method, pose), []).append(x)
     for method in ints:
         a = np.array(ints[method])
         print(f"integrate {method:14s} true gradient, preprocessed frame, median over views: "
@@ -174,6 +206,10 @@ def section_synth(folder: Path, runs: int) -> None:
     for pose in ("front", "side"):
         print(f"  {pose:5s} " + "  ".join(f"{m}={np.median(spread[(m, pose)]):.4f}"
                                          for m in METHODS if (m, pose) in spread))
+    print("period spread over the same surface points (CV), median")
+    for pose in ("front", "side"):
+        print(f"  {pose:5s} " + "  ".join(f"{m}={np.nanmedian(sspread[(m, pose)]):.4f}"
+                                         for m in METHODS if (m, pose) in sspread))
     if np_stats:
         a = np.array(np_stats)
         print(f"nonparametric: median wall {np.median(a[:, 0]):.2f} s, energy "
@@ -267,6 +303,7 @@ def section_ds1(folder: Path, figure: Path | None) -> None:
     fig_rows = []
     methods = ("raw", "cylindrical", "ellipsoidal", "rotate+unwarp")
     spreads: dict[tuple[str, str], list[float]] = {}
+    surf_spreads: dict[str, list[float]] = {}
     for key, views in sets.items():
         ups = _common_shape({k: np.ascontiguousarray(_upright(v, "left")) for k, v in views.items()})
         masks = {k: segment_finger(v.astype(np.float32) / 255.0, cfg)[0] for k, v in ups.items()}
@@ -291,18 +328,30 @@ def section_ds1(folder: Path, figure: Path | None) -> None:
                 if k in depths:
                     inputs[name] = _depth_gradient_in_prep(depths[k], prep)
             line = []
+            results = {}
             for name, (dd, g, valid) in inputs.items():
+                if valid.sum() < 1000:
+                    continue
                 for method in methods:
                     if method == "raw" and name != "prior":
                         continue
+                    label = "-" if method == "raw" else name
                     r = unwarp(prep.image, g, valid, method, depth=dd)
+                    results[f"{label}:{method}"] = r
                     ps = period_spread(r.image, r.mask)
-                    spreads.setdefault((name if method != "raw" else "-", method), []).append(ps)
-                    line.append(f"{method if method == 'raw' else name + ':' + method}={ps:.4f}")
-            print(f"  view {k} period spread: " + " ".join(line))
+                    spreads.setdefault((label, method), []).append(ps)
+                    line.append(f"{label}:{method}={ps:.4f}")
+            print(f"  view {k} period spread (print area): " + " ".join(line))
+            same = surface_spread(results, prep.mask)
+            for key2, x in same.items():
+                surf_spreads.setdefault(key2, []).append(x)
+            print(f"  view {k} period spread (same surface points): "
+                  + " ".join(f"{a}={b:.4f}" for a, b in same.items()))
     print("ds1 period spread, median over views (raw vs unwarped with each gradient source):")
     for (name, method), v in spreads.items():
-        print(f"  {name:12s} {method:14s} {np.median(v):.4f}  (n={len(v)})")
+        print(f"  print area    {name:12s} {method:14s} {np.median(v):.4f}  (n={len(v)})")
+    for name, v in surf_spreads.items():
+        print(f"  same points   {name:27s} {np.nanmedian(v):.4f}  (n={np.isfinite(v).sum()})")
     if figure is not None and fig_rows:
         import matplotlib
 

@@ -67,6 +67,19 @@ def row_extent(mask: np.ndarray, pixel_mm: float = PIXEL_MM) -> tuple[np.ndarray
     return width, centre
 
 
+def smooth_rows(values: np.ndarray, sigma_rows: float) -> np.ndarray:
+    """NaN-aware Gaussian smoothing of a per-row profile (sigma in rows); NaN stays NaN."""
+    if not sigma_rows or sigma_rows <= 0:
+        return values
+    import scipy.ndimage as ndi
+
+    ok = np.isfinite(values)
+    num = ndi.gaussian_filter1d(np.where(ok, values, 0.0), sigma_rows, mode="nearest")
+    den = ndi.gaussian_filter1d(ok.astype(np.float64), sigma_rows, mode="nearest")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ok & (den > 1e-6), num / den, np.nan)
+
+
 def ellipse_view_depth(x_mm: np.ndarray, a: np.ndarray, b: np.ndarray, c_x: np.ndarray,
                        c_z: np.ndarray, alpha_deg: float, x0_mm: float) -> np.ndarray:
     """Depth Z_R (mm) of the visible (near) surface of each row's ellipse in a view rotated by
@@ -103,19 +116,23 @@ def _zero_at_min(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 def shape_from_silhouette(front_mask: np.ndarray, right_mask: np.ndarray, left_mask: np.ndarray,
                           pixel_mm: float = PIXEL_MM, side_angle_deg: float = 45.0,
-                          axis_x_px: float | None = None, min_width_px: int = 5) -> SilhouetteShape:
+                          axis_x_px: float | None = None, min_width_px: int = 5,
+                          smooth_rows_px: float = 4.0) -> SilhouetteShape:
     """Paper Algorithm 1: per-row ellipses from front, right and left silhouettes, and each view's depth.
 
     front_mask, right_mask, left_mask: (H, W) bool, same rows (finger axis vertical) and scale;
         the right view is taken by the camera on the finger's +X side (it sees that side).
     pixel_mm: mm per pixel of the three views. side_angle_deg: angle between front and side views.
     axis_x_px: column of the common rotation axis; estimated from the centres when None.
+    smooth_rows_px: Gaussian sigma (rows) applied to the per-row widths and centres, which
+        removes the pixel jitter of the silhouette edges (it would show as spurious d depth / dy).
     """
     masks = [np.asarray(m, bool) for m in (front_mask, right_mask, left_mask)]
     if len({m.shape for m in masks}) != 1:
         raise ValueError("the three silhouettes must have the same shape")
     h, w = masks[0].shape
-    (d_f, m_f), (d_r, m_r), (d_l, m_l) = (row_extent(m, pixel_mm) for m in masks)
+    (d_f, m_f), (d_r, m_r), (d_l, m_l) = (
+        tuple(smooth_rows(x, smooth_rows_px) for x in row_extent(m, pixel_mm)) for m in masks)
     ok = np.isfinite(d_f) & np.isfinite(d_r) & np.isfinite(d_l) & (d_f >= min_width_px * pixel_mm)
     al = np.radians(side_angle_deg)
     ca, sa = np.cos(al), np.sin(al)
@@ -145,18 +162,19 @@ def shape_from_silhouette(front_mask: np.ndarray, right_mask: np.ndarray, left_m
                            _zero_at_min(z_l, masks[2]))
 
 
-def ellipse_prior(mask: np.ndarray, depth_ratio: float = 0.8, pixel_mm: float = PIXEL_MM
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def ellipse_prior(mask: np.ndarray, depth_ratio: float = 0.8, pixel_mm: float = PIXEL_MM,
+                  smooth_rows_px: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
     """Monocular baseline: each row of the front silhouette is half an ellipse of depth/width
     ratio ``depth_ratio`` (b = depth_ratio * a), all centres at the same depth.
 
+    The per-row width and centre are smoothed over rows (``smooth_rows_px``, Gaussian sigma).
     Returns (depth float32 (H, W) mm, 0 at the nearest point, NaN outside the mask;
     gradient float32 (2, H, W) mm per pixel: gx analytic, gy by finite differences of depth along
     columns, one-sided at the mask border).
     """
     mask = np.asarray(mask, bool)
     h, w = mask.shape
-    width, centre = row_extent(mask, pixel_mm)
+    width, centre = (smooth_rows(x, smooth_rows_px) for x in row_extent(mask, pixel_mm))
     a = width / 2.0
     b = depth_ratio * a
     x = (np.arange(w) * pixel_mm + 0.5 * pixel_mm * 0)[None, :]

@@ -9,9 +9,9 @@ fitted ellipse is, so near-circular rows, whose axes are undefined, count little
 
 Rotation by ``phi`` (deg) about the y axis, camera frame (X right, Z away from the camera):
     X' = X cos(phi) + Z sin(phi),   Z' = -X sin(phi) + Z cos(phi),   Y' = Y.
-"rotate" re-projects orthographically: forward map (X', Y) in mm. "rotate+unwarp" resamples the
-rotated surface's gradient onto the rotated image grid and applies Algorithm 3 there, then
-composes the maps.
+"rotate" re-projects orthographically: forward map (X', Y) in mm (parts the rotated view would
+not see fold away). "rotate+unwarp" applies Algorithm 3 to the rotated surface; see
+:func:`forward_rotate_unwarp` for how this is done without losing the hidden parts.
 """
 from __future__ import annotations
 
@@ -116,52 +116,38 @@ def forward_rotate(depth: np.ndarray, mask: np.ndarray, roll_deg: float) -> tupl
     return make_monotone(xr, axis=1), y.copy()
 
 
-def _resample_rows(xp: np.ndarray, fp: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Per-row linear interpolation of fp (h, w) given increasing xp (h, w) at q (h, wq)."""
-    from .maps import _interp_lines
+def rotated_start_point(gradient: np.ndarray, mask: np.ndarray, roll_deg: float) -> tuple[int, int]:
+    """Start point of the rotated surface: minimum of its gradient magnitude |(p', q')|.
 
-    return _interp_lines(xp, fp, q)
+    With phi = -roll, p' = (-sin phi + cos phi p) / (cos phi + sin phi p) and
+    q' = q / (cos phi + sin phi p) (chain rule; p, q dimensionless slopes of the source).
+    """
+    from ..surface.integrate import find_start_point
+
+    phi = np.radians(-roll_deg)
+    c, s = np.cos(phi), np.sin(phi)
+    p = np.where(mask, np.nan_to_num(gradient[0]), 0.0) / PIXEL_MM
+    q = np.where(mask, np.nan_to_num(gradient[1]), 0.0) / PIXEL_MM
+    den = c + s * p
+    ok = mask & (den > 1e-3)
+    pr = np.where(ok, (-s + c * p) / np.where(ok, den, 1.0), np.nan)
+    qr = np.where(ok, q / np.where(ok, den, 1.0), np.nan)
+    return find_start_point(pr, qr, ok)
 
 
 def forward_rotate_unwarp(depth: np.ndarray, gradient: np.ndarray, mask: np.ndarray, roll_deg: float,
                           start: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rotate by ``-roll_deg``, then Algorithm 3 on the rotated surface; dense (u, v) in mm.
 
-    The rotated gradient follows from the chain rule with p = gx / PIXEL_MM, q = gy / PIXEL_MM:
-    p' = (-sin + cos p) / (cos + sin p), q' = q / (cos + sin p) (phi = -roll).
+    A rotation about the vertical axis maps every image row (a plane y = const) onto itself and
+    preserves lengths, so the horizontal arc length of the rotated surface is the arc length
+    along the *source* row; only its origin moves, to the rotated surface's start point (its
+    minimum-gradient point, :func:`rotated_start_point`). Measuring it on the source keeps the
+    part of the surface that the rotated view would hide (a re-projected depth map folds there).
+    The vertical arc length is taken along the source columns from that start row (on the
+    near-cylindrical finger shaft the rotated camera's columns trace the same lines).
+    ``depth`` and ``start`` are unused (kept for a uniform signature).
     """
-    h, w = mask.shape
-    phi = np.radians(-roll_deg)
-    c, s = np.cos(phi), np.sin(phi)
-    xr, _ = forward_rotate(depth, mask, roll_deg)       # (h, w) X' mm, monotone per row
-    xr_px = xr / PIXEL_MM
-    p = np.where(mask, np.nan_to_num(gradient[0]), 0.0) / PIXEL_MM
-    q = np.where(mask, np.nan_to_num(gradient[1]), 0.0) / PIXEL_MM
-    den = c + s * p
-    visible = mask & (den > 1e-3)
-    pr = np.where(visible, (-s + c * p) / np.where(visible, den, 1.0), 0.0)
-    qr = np.where(visible, q / np.where(visible, den, 1.0), 0.0)
-    # rotated image grid: columns x' = x0 .. x0 + wr - 1 (px)
-    x0 = float(np.floor(xr_px[mask].min())) - 2
-    wr = int(np.ceil(xr_px[mask].max() - x0)) + 3
-    grid = x0 + np.arange(wr, dtype=np.float64)
-    q_grid = np.broadcast_to(grid, (h, wr))
-    m_r = _resample_rows(xr_px, visible.astype(np.float64), q_grid) > 0.999
-    g_r = np.stack([_resample_rows(xr_px, pr, q_grid), _resample_rows(xr_px, qr, q_grid)]) * PIXEL_MM
-    if start is None:
-        from ..surface.integrate import find_start_point
+    from .arclength import forward_ellipsoidal
 
-        start_r = find_start_point(g_r[0], g_r[1], m_r)
-    else:  # follow the given start point into the rotated grid
-        sx = int(np.clip(round(xr_px[start[1], start[0]] - x0), 0, wr - 1))
-        start_r = (sx, int(start[1]))
-        if not m_r[start_r[1], start_r[0]]:
-            from ..surface.integrate import find_start_point
-
-            start_r = find_start_point(g_r[0], g_r[1], m_r)
-    ur, vr = forward_ellipsoidal(g_r, m_r, start_r)      # dense on the rotated grid, mm
-    # compose: source pixel -> x' -> (u', v') along its row
-    pos = xr_px - x0
-    u = _resample_rows(np.broadcast_to(np.arange(wr, dtype=np.float64), (h, wr)), ur, pos)
-    v = _resample_rows(np.broadcast_to(np.arange(wr, dtype=np.float64), (h, wr)), vr, pos)
-    return u, v
+    return forward_ellipsoidal(gradient, mask, rotated_start_point(gradient, mask, roll_deg))
