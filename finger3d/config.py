@@ -39,7 +39,7 @@ class PreprocessConfig:
     # scale
     target_ridge_period_px: float = TARGET_RIDGE_PERIOD_PX  # preprocessed px
     central_disk_fraction: float = 0.2           # area of the period disk / area of the finger
-    distal_length_widths: float = 1.5            # the "finger" for the disk: the part within this
+    distal_length_widths: float = 2.0            # the "finger" for the disk: the part within this
                                                  # many finger widths of the tip (0 = whole mask)
     period_method: Literal["xsignature", "fourier"] = "fourier"
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)

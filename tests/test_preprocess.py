@@ -247,10 +247,10 @@ def test_ds1_scale_against_sire(ds1_results):
     of the device's own unwrapped print of the same capture (same estimator, so its calibration
     cancels): the estimator must see the same ridges in the photo as in the device print.
     The per-finger reference is itself rough (the device's disk is not the same skin as the
-    photo's, and its print is stretched by its own unwarping), hence 20% per finger."""
+    photo's, and its print is stretched by its own unwarping), hence 15% per finger."""
     err = np.array([p.scale / s - 1 for p, s in ds1_results.values()])
     assert abs(np.median(err)) < 0.05
-    assert np.all(np.abs(err) < 0.20)
+    assert np.all(np.abs(err) < 0.15)
 
 
 @pytest.mark.xfail(reason="the nominal 1.28 assumes the device prints have a 9.1 px period; the "
