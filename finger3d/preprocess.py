@@ -652,9 +652,10 @@ def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, floa
     y0, y1 = max(int(cy) - pad, 0), min(int(cy) + pad + 1, h)
     x0, x1 = max(int(cx) - pad, 0), min(int(cx) + pad + 1, w)
     sub, msub = enhanced[y0:y1, x0:x1], mask[y0:y1, x0:x1]
-    # long ridges: analyse a copy shrunk so that they are about 8 px (4x fewer pixels at 16 px)
+    # long ridges: analyse a copy shrunk (area average) to a period of ~analysis_period_px: it
+    # filters out skin texture finer than the ridges (pores, wrinkles) and saves time
     p0, _ = coarse_ridge_period(sub, msub, cfg.min_ridge_period_px, cfg.max_ridge_period_px)
-    f = 8.0 / p0 if np.isfinite(p0) and p0 > 12.0 else 1.0
+    f = cfg.analysis_period_px / p0 if np.isfinite(p0) and p0 > cfg.analysis_period_px else 1.0
     if f < 1.0:
         sub = cv2.resize(sub, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
         fx, fy = sub.shape[1] / msub.shape[1], sub.shape[0] / msub.shape[0]
