@@ -92,7 +92,7 @@ def test_same_skin_point_has_same_uv_in_two_views(sample):
         assert np.percentile(err, 99) < 0.3, other
 
 
-def _local_period(image: np.ndarray, cx: int, cy: int, half: int = 48) -> float:
+def _local_period(image: np.ndarray, cx: int, cy: int, half: int = 32) -> float:
     """Local Fourier estimate of the ridge period (px) in a window centred at (cx, cy)."""
     try:
         from finger3d.ridges import mean_ridge_period
@@ -110,12 +110,23 @@ def _local_period(image: np.ndarray, cx: int, cy: int, half: int = 48) -> float:
     return float(1.0 / r.flat[np.argmax(spec)])
 
 
+def _most_frontal_pixel(truth) -> tuple[int, int]:
+    """(x, y) of the mask pixel, at least 60 px inside, whose normal faces the camera most."""
+    inner = cv2.erode(truth.mask.astype(np.uint8), np.ones((121, 121), np.uint8),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    cos = np.where(inner, -truth.normals[2], -np.inf)
+    y, x = np.unravel_index(np.argmax(cos), cos.shape)
+    return int(x), int(y)
+
+
 def test_rendered_period_matches_true_period_at_pad_centre(sample):
+    """The ridge period measured on the photo (classical local Fourier estimate) agrees with
+    the true image-space period within 10% where the surface faces the camera."""
     for view in ("front", "left", "right"):
         cap = sample.captures[0][view]
         t = cap.truth
-        cx, cy = (int(round(v)) for v in t.meta["pad_centre_xy"])
-        true = float(np.nanmedian(t.period[cy - 24:cy + 24, cx - 24:cx + 24]))
+        cx, cy = _most_frontal_pixel(t)
+        true = float(np.nanmedian(t.period[cy - 32:cy + 32, cx - 32:cx + 32]))
         measured = _local_period(cap.image, cx, cy)
         assert abs(measured - true) / true < 0.10, (view, measured, true)
 

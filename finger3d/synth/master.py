@@ -144,7 +144,7 @@ class GaborGrowth:
     """Parameters of the iterated Gabor filtering (SFinGe step 3)."""
 
     n_orientations: int = 16          # orientation bins over [0, pi)
-    n_periods: int = 3                # period bins over the map's range
+    period_step: float = 0.02         # relative spacing of the period bins (nearest bin)
     sigma_per_period: float = 0.5     # isotropic envelope sigma / period
     coarse_iterations: int = 8        # iterations at half resolution
     fine_iterations: int = 2          # iterations at full resolution
@@ -160,26 +160,32 @@ def _gabor_1d(sigma: float, k: float, radius: int) -> tuple[np.ndarray, np.ndarr
 
 
 def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
-                      params: GaborGrowth, tile: int) -> np.ndarray:
+                      params: GaborGrowth, tile: int, quadrature: bool = False) -> np.ndarray:
     """Filter ``img`` with a Gabor tuned per pixel to ``theta`` (rad) and ``period`` (px).
 
+    With ``quadrature`` the complex response (even + i odd part) is returned, its phase
+    increasing along the ridge normal (sin theta, cos theta) in array coordinates.
+
     Orientation is interpolated linearly between the two nearest of ``n_orientations`` bins,
-    the period rounded to the nearest of ``n_periods`` bins. Each tile runs only the filters
+    the period rounded to the nearest bin of a log-spaced set ``period_step`` apart (so the
+    grown ridges keep the map's period within about 1%). Each tile runs only the filters
     its pixels use.
     """
     h, w = img.shape
-    no, nt = params.n_orientations, params.n_periods
+    no = params.n_orientations
     pos = np.mod(theta, np.pi) / (np.pi / no)
     i0 = np.floor(pos).astype(np.int32) % no
     frac = (pos - np.floor(pos)).astype(np.float32)
     i1 = (i0 + 1) % no
+    # period bins evenly spaced in log period, ``period_step`` apart (nearest bin)
     tmin, tmax = float(period.min()), float(period.max())
-    periods = np.linspace(tmin, tmax, nt) if tmax - tmin > 1e-3 else np.full(nt, tmin)
-    jbin = np.clip(np.rint((period - tmin) / max(tmax - tmin, 1e-6) * (nt - 1)), 0, nt - 1
+    nt = max(1, int(np.ceil(np.log(tmax / tmin) / np.log1p(params.period_step))) + 1)
+    periods = tmin * (1.0 + params.period_step) ** np.arange(nt)
+    jbin = np.clip(np.rint(np.log(period / tmin) / np.log1p(params.period_step)), 0, nt - 1
                    ).astype(np.int32)
     radius = int(np.ceil(3.0 * params.sigma_per_period * tmax))
     kernels = {}
-    out = np.zeros_like(img)
+    out = np.zeros(img.shape, np.complex64 if quadrature else np.float32)
     padded = cv2.copyMakeBorder(img, radius, radius, radius, radius, cv2.BORDER_REFLECT)
     for ty in range(0, h, tile):          # loop over tiles (tens), not pixels
         for tx in range(0, w, tile):
@@ -187,7 +193,7 @@ def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
             a0, a1, fr, jb = i0[sl], i1[sl], frac[sl], jbin[sl]
             codes = np.unique(np.concatenate([(a0 * nt + jb).ravel(), (a1 * nt + jb).ravel()]))
             roi = padded[sl[0].start:sl[0].stop + 2 * radius, sl[1].start:sl[1].stop + 2 * radius]
-            acc = np.zeros(a0.shape, np.float32)
+            acc = np.zeros(a0.shape, out.dtype)
             for code in codes:           # a few filters per tile
                 oi, pj = divmod(int(code), nt)
                 wgt = np.where(a0 == oi, 1.0 - fr, 0.0) + np.where(a1 == oi, fr, 0.0)
@@ -205,9 +211,44 @@ def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
                 (cx, sx), (cy, sy) = kernels[key]
                 r = (cv2.sepFilter2D(roi, cv2.CV_32F, cx, cy, borderType=cv2.BORDER_REFLECT)
                      - cv2.sepFilter2D(roi, cv2.CV_32F, sx, sy, borderType=cv2.BORDER_REFLECT))
-                acc += wgt * r[radius:-radius, radius:-radius]
+                if quadrature:
+                    # bin 0 as the upper neighbour of the last bin stands for angle pi: its
+                    # normal is reversed, so its odd part changes sign
+                    sign = np.where((oi == 0) & (a0 == no - 1), -1.0, 1.0)
+                    wq = np.where(a0 == oi, 1.0 - fr, 0.0) + np.where(a1 == oi, fr * sign, 0.0)
+                    wq = wq * (jb == pj)
+                    # sepFilter2D correlates: minus sign turns the odd part into a convolution
+                    q = -(cv2.sepFilter2D(roi, cv2.CV_32F, sx, cy, borderType=cv2.BORDER_REFLECT)
+                          + cv2.sepFilter2D(roi, cv2.CV_32F, cx, sy, borderType=cv2.BORDER_REFLECT))
+                    acc += (wgt * r[radius:-radius, radius:-radius]
+                            + 1j * wq * q[radius:-radius, radius:-radius])
+                else:
+                    acc += wgt * r[radius:-radius, radius:-radius]
             out[sl] = acc
     return out
+
+
+def measured_period(ridge_pm: np.ndarray, theta: np.ndarray, target_px: np.ndarray,
+                    params: GaborGrowth) -> np.ndarray:
+    """Local ridge period (px) of a grown pattern, from the phase gradient of its quadrature
+    Gabor response along the ridge normal, smoothed with |response|^2 weights over ~1 period.
+
+    The growth follows ``target_px`` only within a few percent (more near cores); this is the
+    period the ridges actually have, so it is the one the ground truth reports.
+    """
+    z = gabor_bank_filter(ridge_pm, theta, target_px, params, params.tile_px, quadrature=True)
+    zp = np.pad(z, 1, mode="edge")
+    # exact phase differences between neighbours (a finite difference of z would shrink k)
+    kx = 0.5 * np.angle(zp[1:-1, 2:] * np.conj(zp[1:-1, :-2]))
+    ky = 0.5 * np.angle(zp[2:, 1:-1] * np.conj(zp[:-2, 1:-1]))
+    power = (z.real ** 2 + z.imag ** 2).astype(np.float32)
+    kn = ((kx * np.sin(theta) + ky * np.cos(theta)) * power).astype(np.float32)  # rad/px
+    sigma = float(np.mean(target_px))
+    num = cv2.GaussianBlur(kn, (0, 0), sigma)
+    den = cv2.GaussianBlur(power, (0, 0), sigma) + 1e-12
+    k = num / den
+    period = 2.0 * np.pi / np.maximum(k, 1e-3)
+    return np.clip(period, 0.7 * target_px, 1.3 * target_px).astype(np.float32)
 
 
 def _normalise(r: np.ndarray, sigma: float, gain: float) -> np.ndarray:
@@ -276,8 +317,9 @@ def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
         mean_period_mm = float(rng.uniform(0.42, 0.55))
     cores, deltas = _singularities_mm(pattern, rng)
     theta = orientation_field(shape, centre_xy, pattern, cores, deltas, rng)
-    period = period_field(shape, centre_xy, mean_period_mm, rng)
-    ridge_pm = grow_ridges(theta, period, rng, growth)
+    target = period_field(shape, centre_xy, mean_period_mm, rng)
+    ridge_pm = grow_ridges(theta, target, rng, growth)
+    period = measured_period(ridge_pm, theta, target, growth)
     if mask is None:
         yy, xx = np.mgrid[0:h, 0:w]
         mask = ((xx - w / 2) / (0.48 * w)) ** 2 + ((yy - h / 2) / (0.48 * h)) ** 2 <= 1.0
