@@ -350,10 +350,18 @@ def test_synthetic_yaw_on_true_masks():
 # --------------------------------------------------------------------------------- speed
 @pytest.mark.benchmark
 def test_speed_1280x1024():
+    """CPU time of one call on one thread (robust on a shared machine; wall time is printed)."""
     img = made_up_finger(90.0, period=16.0, shape=(1024, 1280), width=420)
-    preprocess(img)
-    t = time.perf_counter()
-    p = preprocess(img)
-    dt = time.perf_counter() - t
-    print({k: round(v * 1e3, 1) for k, v in p.timings.items()})
-    assert dt < 0.1
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        preprocess(img)
+        c, t = time.process_time(), time.perf_counter()
+        for _ in range(5):
+            p = preprocess(img)
+        cpu, wall = (time.process_time() - c) / 5, (time.perf_counter() - t) / 5
+    finally:
+        cv2.setNumThreads(threads)
+    print(f"cpu {cpu * 1e3:.1f} ms, wall {wall * 1e3:.1f} ms",
+          {k: round(v * 1e3, 1) for k, v in p.timings.items()})
+    assert cpu < 0.1

@@ -153,10 +153,10 @@ def test_speed_640x480():
                lambda: ridges.mean_ridge_period(img, None, region=(320, 240, 80)),
                lambda: ridges.mean_ridge_period(img, None, "xsignature", region=(320, 240, 80))):
         fn()
-        t = time.perf_counter()
+        c = time.process_time()                         # CPU time: robust on a shared machine
         fn()
-        dt = time.perf_counter() - t
-        print(f"{dt * 1e3:.1f} ms")
+        dt = time.process_time() - c
+        print(f"cpu {dt * 1e3:.1f} ms")
         assert dt < 0.1
 
 
