@@ -31,11 +31,19 @@ def _load(module_name: str):
     return importlib.import_module(f"finger3d.commands.{module_name}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="finger3d", description=__doc__.splitlines()[0])
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser. With ``only``, just that command's module is imported (the others
+    get bare placeholders), so ``finger3d run`` does not pay for torch or viser imports of
+    commands that are not run; without it every command is loaded (for the full help)."""
+    parser = argparse.ArgumentParser(
+        prog="finger3d", description="Monocular 3D fingerprint reconstruction and unwarping from "
+        "one contactless photo. `finger3d COMMAND --help` describes each command.")
     parser.add_argument("--version", action="version", version=f"finger3d {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name, add_help=False)
+            continue
         try:
             mod = _load(module_name)
         except ModuleNotFoundError as exc:
@@ -48,8 +56,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _chosen_command(argv: list[str]) -> str | None:
+    """The command named in ``argv`` (the first token not starting with '-'), if known."""
+    for token in argv:
+        if not token.startswith("-"):
+            return token if token in COMMANDS else None
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    only = _chosen_command(argv)
+    if only is None and argv and not {"-h", "--help"} & set(argv):
+        only = ""  # --version or an unknown command: load no command module
+    parser = build_parser(only=only)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()

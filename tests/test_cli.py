@@ -188,3 +188,11 @@ def test_export_bug_is_a_processing_error_and_writes_nothing(tmp_path, weights, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "export failed: ValueError: bad mesh" in err
     assert os.listdir(out) == ["errors.jsonl"]
+
+
+def test_a_command_loads_only_its_own_module():
+    code = ("import sys; from finger3d.cli import main; main(['run', '/no/such.png', '--out', "
+            "'/tmp/finger3d-cli-probe']); print('torch' in sys.modules, 'viser' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert proc.stdout.strip() == "False False", proc.stdout + proc.stderr
