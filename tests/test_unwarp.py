@@ -172,3 +172,52 @@ def test_benchmark_ellipsoidal_640x480(cyl):
         times.append(time.process_time() - t0)
     print(f"ellipsoidal 640x480: median CPU {np.median(times) * 1e3:.1f} ms")
     assert np.median(times) < 0.2
+
+
+@pytest.mark.slow
+def test_ds1_period_spread_falls_with_sfs_shape():
+    """GT-free check on real three-camera photos: with the shape-from-silhouette gradient of each
+    view, the median period spread over the views of four fingers falls from raw to ellipsoidal
+    (single views can go either way: bench_geometry.py lists them)."""
+    raw, ell = [], []
+    for key in ("1_2_1", "2_7_1", "2_9_1", "2_10_1"):
+        r0, r1 = _ds1_spreads(key)
+        raw += r0
+        ell += r1
+    assert np.median(ell) < np.median(raw), (raw, ell)
+
+
+def _ds1_spreads(key):
+    import sys
+    from pathlib import Path
+
+    import cv2
+
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root / "tools"))
+    import bench_geometry as bg
+    from finger3d.config import PreprocessConfig
+    from finger3d.preprocess import preprocess, segment_finger
+    from finger3d.ridges import period_spread
+    from finger3d.surface.silhouette import shape_from_silhouette
+
+    folder = root / "assets" / "real" / "ds1" / "raw"
+    views = {k: cv2.imread(str(folder / f"{key}_{k}.png"), cv2.IMREAD_GRAYSCALE) for k in range(3)}
+    if any(v is None for v in views.values()):
+        pytest.skip("ds1 views missing")
+    ups = bg._common_shape({k: np.ascontiguousarray(bg._upright(v, "left")) for k, v in views.items()})
+    masks = {k: segment_finger(v.astype(np.float32) / 255.0, PreprocessConfig())[0] for k, v in ups.items()}
+    shape = shape_from_silhouette(masks[0], masks[1], masks[2], pixel_mm=bg.DS1_PIXEL_MM)
+    depths = {0: shape.depth_front, 1: shape.depth_right, 2: shape.depth_left}
+    raw, ell = [], []
+    for k in range(3):
+        try:
+            prep = preprocess(ups[k].astype(np.float32) / 255.0)
+        except Exception:  # noqa: BLE001 - a view without a usable ridge pattern
+            continue
+        d, g, valid = bg._depth_gradient_in_prep(depths[k], prep)
+        r0 = unwarp(prep.image, g, valid, "raw")
+        r1 = unwarp(prep.image, g, valid, "ellipsoidal")
+        raw.append(period_spread(r0.image, r0.mask))
+        ell.append(period_spread(r1.image, r1.mask))
+    return raw, ell
