@@ -241,3 +241,21 @@ def test_real_command_prints_one_line_and_no_traceback(tmp_path, case):
     assert "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1 and words in proc.stderr and str(path) in proc.stderr
     assert proc.stdout == ""
+
+
+def test_batch_output_folder_not_writable(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    inp = tmp_path / "in"
+    inp.mkdir()
+    (inp / "a.png").write_bytes(_png(noise_image((100, 100))))
+    code = main(["batch", str(inp), "--out", str(blocker / "out"), "--workers", "0", "--no-progress"])
+    assert code == errors.OutputError.exit_code
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not writable" in err
+
+
+def test_batch_missing_input(tmp_path, capsys):
+    code = main(["batch", str(tmp_path / "nothing"), "--out", str(tmp_path / "o"), "--no-progress"])
+    assert code == errors.InputNotFoundError.exit_code
+    assert "nothing" in capsys.readouterr().err
