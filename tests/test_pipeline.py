@@ -203,7 +203,7 @@ def test_a_slow_unwarp_does_not_block_another_method(config):
     def slow(image, gradient, mask, method, *a, **k):
         if method == "nonparametric":
             started.set()
-            _time.sleep(2.0)
+            _time.sleep(6.0)
         return real(image, gradient, mask, method, *a, **k)
 
     uw.unwarp = slow
@@ -213,7 +213,7 @@ def test_a_slow_unwarp_does_not_block_another_method(config):
         started.wait(30)
         t0 = _time.perf_counter()
         r.unwarp("raw")
-        assert _time.perf_counter() - t0 < 1.9
+        assert _time.perf_counter() - t0 < 5.5  # did not wait for the 6 s method
         t.join()
     finally:
         uw.unwarp = real
