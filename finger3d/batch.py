@@ -51,6 +51,7 @@ class BatchSummary:
     workers: int = 0
     errors: list[dict[str, Any]] = field(default_factory=list)
     peak_rss_mb: dict[str, float] = field(default_factory=dict)  # worker pid -> peak RSS, MB
+    cpu_seconds: float = 0.0  # CPU seconds of the workers on the processed images, summed
 
     @property
     def images_per_second(self) -> float:
@@ -151,7 +152,7 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
     from .commands.run import process_image
 
     limit_threads()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result: dict[str, Any] = {"image": str(item.source), "dest": str(item.dest)}
     if is_done(item.dest):
         result["status"] = "skipped"
@@ -165,6 +166,7 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
             err = ProcessingError(f"unexpected {type(exc).__name__}: {exc}", item.source)
             result.update(status="failed", error=error_record(str(item.source), err))
     result["seconds"] = time.perf_counter() - t0
+    result["cpu_seconds"] = time.process_time() - c0
     result["pid"] = os.getpid()
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return result
@@ -216,6 +218,7 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
             summary.failed += 1
             summary.errors.append(res["error"])
             write_errors(out, summary.errors)
+        summary.cpu_seconds += float(res.get("cpu_seconds", 0.0))
         pid = str(res.get("pid"))
         summary.peak_rss_mb[pid] = max(summary.peak_rss_mb.get(pid, 0.0), res.get("peak_rss_mb", 0.0))
         bar.update(1)

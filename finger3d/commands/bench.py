@@ -109,6 +109,7 @@ def time_batch(image: Path, n_images: int, worker_counts: list[int], config, opt
             results[n] = {"images": s.ok + s.failed, "failed": s.failed, "seconds": s.seconds,
                           "startup_seconds": s.startup_seconds,
                           "images_per_second": s.images_per_second,
+                          "cpu_seconds_per_image": s.cpu_seconds / max(s.ok + s.failed, 1),
                           "peak_rss_mb_per_worker": sorted(s.peak_rss_mb.values())}
     return results
 
@@ -163,11 +164,11 @@ def run(args: argparse.Namespace) -> int:
               f"{', '.join(options.methods)}, mesh {options.mesh}, minutiae {options.minutiae}, "
               f"NFIQ2 {options.nfiq2}); cluster start excluded")
         print(f"{'workers':>8}{'images/s':>10}{'seconds':>9}{'start (s)':>10}{'failed':>8}"
-              "  peak RSS per worker (MB)")
+              f"{'CPU s/img':>10}  peak RSS per worker (MB)")
         for n, b in batch.items():
             rss = ", ".join(f"{m:.0f}" for m in b["peak_rss_mb_per_worker"])
             print(f"{n:>8}{b['images_per_second']:>10.3f}{b['seconds']:>9.2f}"
-                  f"{b['startup_seconds']:>10.2f}{b['failed']:>8}  {rss}")
+                  f"{b['startup_seconds']:>10.2f}{b['failed']:>8}{b['cpu_seconds_per_image']:>10.2f}  {rss}")
         if 1 in batch and 2 in batch and batch[1]["images_per_second"] > 0:
             speedup = batch[2]["images_per_second"] / batch[1]["images_per_second"]
             peak = max(m for b in batch.values() for m in b["peak_rss_mb_per_worker"])
