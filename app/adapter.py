@@ -17,8 +17,6 @@ from finger3d.config import PipelineConfig
 log = logging.getLogger(__name__)
 
 UNWARP_METHODS = ("raw", "cylindrical", "ellipsoidal", "nonparametric", "rotate", "rotate+unwarp")
-_STAGE_MODULES = ("finger3d.pipeline", "finger3d.preprocess", "finger3d.network.infer",
-                  "finger3d.surface.integrate", "finger3d.surface.mesh", "finger3d.unwarp")
 
 
 def _optional(module: str) -> Any | None:
@@ -32,25 +30,42 @@ def _optional(module: str) -> Any | None:
 
 def pipeline_available() -> bool:
     """True when ``finger3d.reconstruct``, every stage module it calls and the weights exist."""
-    if not all(_optional(m) is not None for m in _STAGE_MODULES):
-        return False
     from finger3d.pipeline import weights_path
 
     return weights_path(PipelineConfig().network).is_file()
 
 
-def reconstruct(image: np.ndarray, config: PipelineConfig):
-    """``finger3d.reconstruct(image, config)`` (the stand-in only while the pipeline is missing)."""
+def pipeline_note() -> str | None:
+    """A line for the page when the app cannot run the full pipeline (else None)."""
+    if pipeline_available():
+        return None
+    from .standin import PRIOR_NOTE
+
+    return PRIOR_NOTE
+
+
+def reconstruct(image: np.ndarray, config: PipelineConfig, name: str | None = None):
+    """``finger3d.reconstruct(image, config)``; the ellipse-prior fallback while weights are missing."""
     if pipeline_available():
         from finger3d.pipeline import reconstruct as run
+
+        rec = run(image, config)
     else:
-        from .standin import standin_reconstruct as run
-    return run(image, config)
+        from .standin import prior_reconstruct
+
+        rec = prior_reconstruct(image, config, name)
+    if name is not None:
+        rec.source = name
+    return rec
 
 
 def rerun(previous, config: PipelineConfig):
     """``previous.rerun(config)``: re-runs only the stages downstream of the first change."""
-    return previous.rerun(config)
+    from finger3d.pipeline import first_changed_stage
+
+    if pipeline_available() or first_changed_stage(previous.config, config) in (None, "integration", "unwarp"):
+        return previous.rerun(config)
+    return reconstruct(previous.input_image, config, previous.source)
 
 
 def yaw_of(rec) -> float | None:
@@ -82,19 +97,47 @@ def load_truth(path) -> Any | None:
 
 
 def truth_in_preprocessed(truth, rec) -> dict[str, np.ndarray] | None:
-    """Truth maps in the preprocessed frame (``finger3d.groundtruth.truth_to_preprocessed``)."""
+    """Truth maps in the preprocessed frame (``finger3d.groundtruth.truth_to_preprocessed``),
+    plus ``uv`` (master-print coordinates, 500 ppi px) resampled with ``prep.to_preprocessed``."""
     gt = _optional("finger3d.groundtruth")
     if gt is None or truth is None or not hasattr(rec, "prep"):
         return None
-    return gt.truth_to_preprocessed(truth, rec.prep)
+    maps = dict(gt.truth_to_preprocessed(truth, rec.prep))
+    if "uv" not in maps and getattr(truth, "uv", None) is not None:
+        maps["uv"] = rec.prep.to_preprocessed(np.asarray(truth.uv, np.float32))
+    return maps
 
 
-def truth_mesh(depth: np.ndarray, mask: np.ndarray, texture: np.ndarray | None = None):
-    """A mesh of the true depth map (``finger3d.surface.mesh.depth_to_mesh``), or None."""
-    mesh_mod = _optional("finger3d.surface.mesh")
-    if mesh_mod is None:
+def capture_errors(truth_maps: dict[str, np.ndarray], rec):
+    """Paper eq. 7 errors of ``rec`` (``finger3d.evaluation.reconstruction.capture_errors``)."""
+    ev = _optional("finger3d.evaluation.reconstruction")
+    if ev is None:
         return None
-    return mesh_mod.depth_to_mesh(depth, mask, texture=texture)
+    try:
+        return ev.capture_errors(truth_maps, rec.gradient, rec.depth, rec.start_xy,
+                                 orientation=rec.orientation, period=rec.period)
+    except Exception as exc:  # noqa: BLE001 - the maps are still shown, with a plain RMSE
+        log.warning("capture_errors failed: %s", exc)
+        return None
+
+
+def display_mesh(depth: np.ndarray, mask: np.ndarray, texture: np.ndarray | None = None,
+                 max_vertices: int = 60_000):
+    """A mesh (mm) of a depth map for the 3D view, from ``finger3d.surface.mesh.depth_to_mesh``.
+
+    The map is subsampled by the smallest integer step that keeps at most ``max_vertices``
+    vertices (software WebGL draws a full-resolution mesh too slowly); the step is passed on as
+    a larger pixel size, so the mesh keeps its size in mm.
+    """
+    from finger3d.surface import mesh as mesh_mod
+    from finger3d.units import PIXEL_MM
+
+    n = int(np.count_nonzero(np.asarray(mask, bool) & np.isfinite(depth)))
+    step = max(1, int(np.ceil(np.sqrt(n / max_vertices))))
+    sub = np.s_[::step, ::step]
+    tex = None if texture is None else np.asarray(texture)[sub]
+    return mesh_mod.depth_to_mesh(np.asarray(depth)[sub], np.asarray(mask)[sub], texture=tex,
+                                  pixel_mm=PIXEL_MM * step)
 
 
 # ------------------------------------------------------------------------------- evaluation

@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 
 DISPLAY_ORDER = ("raw", "cylindrical", "ellipsoidal", "nonparametric", "rotate", "rotate+unwarp")
 COMPUTE_ORDER = ("raw", "cylindrical", "ellipsoidal", "rotate", "rotate+unwarp", "nonparametric")
-DEBOUNCE_S = 0.25  # a burst of slider events within this time runs once
+DEBOUNCE_S = 0.4  # a burst of slider events within this time runs once
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,12 @@ class AppOptions:
 def load_source(sample: Sample, image: np.ndarray | None = None) -> Source:
     """Read a gallery sample (or wrap an uploaded image) with its truth and reference print."""
     img = image if image is not None else read_image(sample.image)
-    truth = adapter.load_truth(sample.truth) if sample.truth is not None else None
+    truth = None
+    if sample.truth is not None:
+        try:
+            truth = adapter.load_truth(sample.truth)
+        except Exception as exc:  # noqa: BLE001 - without truth the error panels say so
+            log.warning("ground truth %s unreadable: %s", sample.truth, exc)
     ref_img = read_image(sample.reference) if sample.reference is not None else None
     return Source(sample, img, truth, reference_template(ref_img), ref_img)
 
@@ -77,6 +82,9 @@ class ClientApp:
         gui.add_markdown("**finger3d** — 3D finger shape and unwarping from one contactless photo")
         self.status = gui.add_html(self._status_html("Starting…"))
         self.progress = gui.add_progress_bar(0.0, animated=False)
+        note = adapter.pipeline_note()
+        self.note = gui.add_html(f'<div data-role="note" style="font-size:12px;color:#a15c00">'
+                                 f"{html.escape(note)}</div>" if note else "")
         with gui.add_folder("Load"):
             labels = [s.label for s in self.gallery] or ["(no bundled samples)"]
             self.sample_pick = gui.add_dropdown("Sample", labels, initial_value=labels[0])
@@ -101,7 +109,9 @@ class ClientApp:
 
         panel = gui.add_panel()
         with panel.add_tab("Unwarps", viser.Icon.FINGERPRINT):
-            self.unwarps = gui.add_html(panels.note("Unwarped prints appear here."))
+            # one HTML element per row of prints, so a finished print resends only its row
+            self.unwarp_rows = [gui.add_html(panels.note("Unwarped prints appear here.") if i == 0 else "")
+                                for i in range(len(DISPLAY_ORDER))]
         with panel.add_tab("Maps", viser.Icon.PHOTO):
             self.maps = gui.add_html(panels.note("Maps appear here."))
         with panel.add_tab("Errors", viser.Icon.CHART_BAR):
@@ -267,8 +277,11 @@ class ClientApp:
         result = self.session.result
         methods = tuple(m for m in DISPLAY_ORDER if m in self._methods())
         has_ref = result is not None and result.source.reference is not None
-        self.unwarps.content = panels.unwarps_html(result, methods, int(self.columns.value),
-                                                   self.minutiae.value, has_ref)
+        rows = panels.unwarp_rows(result, methods, int(self.columns.value), self.minutiae.value, has_ref)
+        for i, handle in enumerate(self.unwarp_rows):
+            content = rows[i] if i < len(rows) else ""
+            if handle.content != content:
+                handle.content = content
 
     def _redraw_panels(self) -> None:
         result = self.session.result

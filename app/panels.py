@@ -13,7 +13,7 @@ import numpy as np
 from . import adapter, imaging
 from .results import Result, UnwarpCard, rmse
 
-MAX_PANEL_PX = 640  # maps are shrunk to this width before sending (unwarps are sent at full size)
+MAX_PANEL_PX = 480  # maps are shrunk to this width before sending (unwarps are sent at full size)
 
 UNWARP_TITLES = {
     "raw": "raw", "cylindrical": "cylindrical", "ellipsoidal": "ellipsoidal",
@@ -121,7 +121,7 @@ def _errors_html(result: Result, columns: int) -> str:
         return note("Ground truth is present but could not be brought to the preprocessed frame.")
     cells = []
     for name, em in result.errors.items():
-        text = f"RMSE {em.rmse:.3g} {em.unit}"
+        text = f"{'mean' if em.unit == 'deg' else 'RMSE'} {em.rmse:.3g} {em.unit}"
         pic = _map_picture(em.values, "coolwarm" if name == "depth error" else "inferno", em.unit,
                            symmetric=name == "depth error", text=text)
         cells.append(figure(name.replace(" ", "-"), pic, name, (text,)))
@@ -153,6 +153,19 @@ def _fmt_optional(value, fmt: str, missing: str = "n/a") -> str:
 def unwarps_html(result: Result | None, methods: tuple[str, ...], columns: int, minutiae: bool,
                  has_reference: bool) -> str:
     """The unwarped prints side by side, each with time, period spread and NBIS score."""
+    return grid(unwarp_cells(result, methods, minutiae, has_reference), columns)
+
+
+def unwarp_rows(result: Result | None, methods: tuple[str, ...], columns: int, minutiae: bool,
+                has_reference: bool) -> list[str]:
+    """The same as :func:`unwarps_html`, one HTML string per row (rows update separately)."""
+    cells = unwarp_cells(result, methods, minutiae, has_reference)
+    return [grid(cells[i:i + columns], columns) for i in range(0, len(cells), columns)]
+
+
+def unwarp_cells(result: Result | None, methods: tuple[str, ...], minutiae: bool,
+                 has_reference: bool) -> list[str]:
+    """One captioned print (or a placeholder) per method."""
     cells = []
     for method in methods:
         title = UNWARP_TITLES.get(method, method)
@@ -172,7 +185,7 @@ def unwarps_html(result: Result | None, methods: tuple[str, ...], columns: int, 
         if minutiae not in card.pictures:
             card.pictures[minutiae] = imaging.data_uri(unwarp_picture(card, minutiae))
         cells.append(figure(f"unwarp-{method}", card.pictures[minutiae], title, lines))
-    return grid(cells, columns)
+    return cells
 
 
 def timings_html(result: Result) -> str:

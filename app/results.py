@@ -82,18 +82,46 @@ def rmse(values: np.ndarray) -> float:
 
 
 def error_maps(rec, truth_maps: dict[str, np.ndarray] | None) -> dict[str, ErrorMap]:
-    """Depth error (mm) and gradient error magnitude (mm/px) against the truth, when known."""
+    """Per-pixel errors against the truth (preprocessed frame), with the evaluation's RMSE.
+
+    Depth error: reconstructed minus true depth, the truth re-zeroed at the integration start
+    point (mm). Gradient error: |g - g_true| (mm/px). Orientation error: smallest angle (deg).
+    The RMSE written on each map is ``finger3d.evaluation.reconstruction.capture_errors``
+    (paper eq. 7, without the border margin) when that module is present, else over all pixels.
+    """
     out: dict[str, ErrorMap] = {}
-    if not truth_maps:
+    if not truth_maps or "depth" not in truth_maps:
         return out
-    if "depth" in truth_maps:
-        d = np.asarray(rec.depth, np.float32) - np.asarray(truth_maps["depth"], np.float32)
-        out["depth error"] = ErrorMap(d, rmse(d), "mm")
-    if "gradient" in truth_maps:
-        g = np.asarray(rec.gradient, np.float32) - np.asarray(truth_maps["gradient"], np.float32)
-        mag = np.hypot(g[0], g[1])
-        out["gradient error"] = ErrorMap(mag, rmse(mag), "mm/px")
+    valid = np.asarray(truth_maps.get("valid", np.isfinite(truth_maps["depth"])), bool)
+    figures = adapter.capture_errors(truth_maps, rec)
+    sx, sy = _nearest_in(valid, getattr(rec, "start_xy", (0.0, 0.0)))
+    d_true = np.asarray(truth_maps["depth"], np.float32) - np.float32(truth_maps["depth"][sy, sx])
+    d = np.where(valid, np.asarray(rec.depth, np.float32) - d_true, np.nan)
+    out["depth error"] = ErrorMap(d, _pick(figures, "dep", d), "mm")
+    g = np.asarray(rec.gradient, np.float32) - np.asarray(truth_maps["gradient"], np.float32)
+    mag = np.where(valid, np.hypot(g[0], g[1]), np.nan)
+    out["gradient error"] = ErrorMap(mag, _pick(figures, "grad", mag), "mm/px")
+    if rec.orientation is not None and "orientation" in truth_maps:
+        o = np.abs(np.asarray(rec.orientation) - truth_maps["orientation"]) % 180.0
+        o = np.where(valid, np.minimum(o, 180.0 - o), np.nan).astype(np.float32)
+        out["orientation error"] = ErrorMap(o, _pick(figures, "ori", o, mean=True), "deg")
     return out
+
+
+def _pick(figures, name: str, values: np.ndarray, mean: bool = False) -> float:
+    value = getattr(figures, name, None) if figures is not None else None
+    if value is not None and np.isfinite(value):
+        return float(value)
+    return float(np.nanmean(values)) if mean else rmse(values)
+
+
+def _nearest_in(mask: np.ndarray, xy) -> tuple[int, int]:
+    """The mask pixel nearest to (x, y)."""
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return 0, 0
+    i = int(np.argmin((xs - xy[0]) ** 2 + (ys - xy[1]) ** 2))
+    return int(xs[i]), int(ys[i])
 
 
 def rigid_residual_mm(uv: np.ndarray, truth_uv: np.ndarray) -> np.ndarray:
@@ -163,7 +191,7 @@ def run_job(source: Source, config: PipelineConfig, previous: Result | None,
     if previous is not None and previous.source is source:
         rec = adapter.rerun(previous.rec, config)
     else:
-        rec = adapter.reconstruct(source.image, config)
+        rec = adapter.reconstruct(source.image, config, source.sample.label)
     truth_maps = None
     if source.truth is not None:
         try:

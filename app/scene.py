@@ -15,25 +15,20 @@ COLOUR_MODES = ("photo", "depth", "depth error")
 SCALE_BAR_MM = 10.0
 
 
-def _coloured_mesh(result: Result, mode: str):
-    """``rec.mesh()`` textured with the photo, or with a colour-mapped depth / error map."""
+def _texture(result: Result, mode: str) -> np.ndarray:
+    """The photo (grey, preprocessed frame) or a colour-mapped depth / depth error as RGB."""
     rec = result.rec
-    if mode == "photo":
-        return rec.mesh()
-    values = rec.depth if mode == "depth" else result.errors.get("depth error")
-    if values is None:
-        return rec.mesh()
-    values = values if isinstance(values, np.ndarray) else values.values
-    rgb, _ = imaging.colorize(values, "magma" if mode == "depth" else "coolwarm",
-                              symmetric=mode != "depth")
-    try:
-        return rec.mesh(texture=rgb.astype(np.float32) / 255.0)
-    except Exception:  # noqa: BLE001 - a grey-only mesher: colour the vertices by depth instead
-        mesh = rec.mesh()
-        z = np.asarray(mesh.vertices)[:, 2]
-        vc, _ = imaging.colorize(z, "magma")
-        mesh.visual.vertex_colors = np.concatenate([vc, np.full((len(z), 1), 255, np.uint8)], 1)
-        return mesh
+    if mode == "depth":
+        return imaging.colorize(rec.depth, "magma")[0]
+    if mode == "depth error" and "depth error" in result.errors:
+        return imaging.colorize(result.errors["depth error"].values, "coolwarm", symmetric=True)[0]
+    return np.asarray(getattr(rec, "grey", rec.preprocessed))
+
+
+def _display_mesh(result: Result, mode: str):
+    """A light mesh of the reconstruction for the browser (``rec.mesh()`` is the full one)."""
+    mesh = adapter.display_mesh(result.rec.depth, result.rec.mask, _texture(result, mode))
+    return mesh if mesh is not None else result.rec.mesh()
 
 
 def double_sided(mesh):
@@ -63,16 +58,17 @@ class SceneView:
 
     def show(self, result: Result, mode: str, show_truth: bool) -> dict:
         """Replace the meshes; returns a few facts (vertex count, extent) for the status line."""
-        mesh = _coloured_mesh(result, mode)
+        mesh = _display_mesh(result, mode)
         verts = np.asarray(mesh.vertices)
-        lo, hi = verts.min(0), verts.max(0)
+        # robust extent: a few rim vertices of a poor reconstruction can lie far off
+        lo, hi = np.percentile(verts, 0.5, axis=0), np.percentile(verts, 99.5, axis=0)
         centre = (lo + hi) / 2
         self.scene.add_mesh_trimesh("/finger/mesh", double_sided(mesh))
         width = float(hi[0] - lo[0])
         truth_shown = False
         if show_truth and result.truth_maps is not None and "depth" in result.truth_maps:
-            tmesh = adapter.truth_mesh(result.truth_maps["depth"], result.rec.mask,
-                                       texture=getattr(result.rec, "grey", None))
+            tmesh = adapter.display_mesh(result.truth_maps["depth"], result.truth_maps.get("mask", result.rec.mask),
+                                         texture=_texture(result, "photo"))
             if tmesh is not None:
                 self.scene.add_mesh_trimesh("/finger/truth", double_sided(tmesh),
                                             position=(width + 4.0, 0.0, 0.0))

@@ -61,8 +61,9 @@ def browser():
         b.close()
 
 
-def _open(browser, app_server):
-    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+def _open(browser, app_server, viewport=(1600, 1000)):
+    page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+    page.set_default_timeout(90_000)  # the 2 shared cores are busy; software WebGL is slow
     page.goto(app_server.url)
     _wait_done(page)
     return page
@@ -207,24 +208,27 @@ def test_invalid_upload_shows_error(page, app_server, tmp_path):
 
 def test_two_pages_keep_separate_state(page, browser, app_server):
     first = _session_of(app_server, 0)
-    first_pixels = _panel_pixels(page, "unwarp-ellipsoidal")
+    first_pixels = _panel_pixels(page, "unwarp-nonparametric")
     first_config, first_label = first.result.config, first.source.sample.label
-    other = _open(browser, app_server)
+    other = _open(browser, app_server, viewport=(1200, 800))
     try:
         second = _session_of(app_server, -1)
         assert second is not first
         assert second.source.sample.label == app_server.initial.label  # a fresh tab starts fresh
+        second_rec = second.result.rec
         status = _status(other)
-        slider = other.locator('[role=slider][aria-valuemin="-60"]')
-        slider.focus()
-        for _ in range(8):
-            slider.press("ArrowLeft")
+        field = other.get_by_text("Non-param. iters", exact=True).locator("xpath=following::input[1]")
+        field.fill("60")
+        field.press("Enter")
         _wait_done(other, previous=status)
-        assert second.result.config.preprocess.yaw_deg != first_config.preprocess.yaw_deg
+        assert second.result.config.unwarp.nonparametric_iterations == 60
+        # only the unwarps ran again: the preprocessing and the depth are the same objects
+        assert second.result.rec.prep is second_rec.prep
+        assert second.result.rec.integration is second_rec.integration
         page.wait_for_timeout(500)
         assert first.result.config == first_config and first.source.sample.label == first_label
-        assert _differ(first_pixels, _panel_pixels(page, "unwarp-ellipsoidal")) == 0.0
-        assert _panel_pixels(other, "unwarp-ellipsoidal").shape != (0,)
+        assert first.result.config.unwarp.nonparametric_iterations == 20
+        assert _differ(first_pixels, _panel_pixels(page, "unwarp-nonparametric")) == 0.0
     finally:
         other.close()
 

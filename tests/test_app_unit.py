@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import time
 import zipfile
 
 import numpy as np
@@ -218,3 +219,31 @@ def test_app_command_rejects_a_missing_image(capsys):
 
     assert main(["app", "/nonexistent/finger.png"]) == 3
     assert "no such file" in capsys.readouterr().err
+
+
+def test_app_command_serves_and_prints_the_url():
+    import re
+    import socket
+    import subprocess
+    import sys
+    import urllib.request
+    from pathlib import Path
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([sys.executable, "-m", "finger3d.cli", "app", "--port", str(port)],
+                            cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        deadline = time.time() + 120
+        while time.time() < deadline and "serving" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, "the app command exited early"
+        url = re.search(r"http://127\.0\.0\.1:\d+", line).group(0)
+        with urllib.request.urlopen(url, timeout=30) as resp:
+            assert resp.status == 200 and b"<html" in resp.read(2000).lower()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
