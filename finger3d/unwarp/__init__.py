@@ -87,7 +87,7 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
             u_mm, v_mm, energy, energy0 = relax(
                 u0, v0, depth, mask, radius=cfg.nonparametric_neighbourhood,
                 coarse=cfg.nonparametric_coarse, iterations=cfg.nonparametric_iterations,
-                fine_iterations=cfg.nonparametric_fine_iterations)
+                fine_iterations=cfg.nonparametric_fine_iterations, max_slope=cfg.max_slope)
         else:
             from .rotate import estimate_roll, forward_rotate, forward_rotate_unwarp
 

@@ -42,7 +42,7 @@ def _pair_views(a: np.ndarray, dy: int, dx: int):
 class _Stress:
     """Pairs of a masked grid with rest lengths r_ij (mm) from 3D points P (3, h, w)."""
 
-    def __init__(self, points: np.ndarray, mask: np.ndarray, radius: int):
+    def __init__(self, points: np.ndarray, mask: np.ndarray, radius: int, max_slope: float | None = None):
         self.mask = mask
         self.pairs = []
         count = np.zeros(mask.shape)
@@ -50,7 +50,11 @@ class _Stress:
             mi, mj, si, sj = _pair_views(mask, dy, dx)
             valid = mi & mj
             pi, pj, _, _ = _pair_views(points, dy, dx)
-            r = np.sqrt(((pi - pj) ** 2).sum(0))
+            d2 = (pi[0] - pj[0]) ** 2 + (pi[1] - pj[1]) ** 2
+            dz2 = (pi[2] - pj[2]) ** 2
+            if max_slope is not None:   # same cap as the arc lengths: |dz| <= max_slope |dxy|
+                dz2 = np.minimum(dz2, max_slope ** 2 * d2)
+            r = np.sqrt(d2 + dz2)
             self.pairs.append((si, sj, valid, r))
             count[si] += valid
             count[sj] += valid
@@ -118,19 +122,22 @@ def _run(model: _Stress, p: np.ndarray, iterations: int, momentum: float) -> np.
 
 
 def relax(u_mm: np.ndarray, v_mm: np.ndarray, depth: np.ndarray, mask: np.ndarray, radius: int = 2,
-          coarse: int = 8, iterations: int = 200, fine_iterations: int = 3, momentum: float = 0.8
-          ) -> tuple[np.ndarray, np.ndarray, float, float]:
+          coarse: int = 8, iterations: int = 200, fine_iterations: int = 3, momentum: float = 0.8,
+          max_slope: float | None = 10.0) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Minimise E from the initial dense map (u_mm, v_mm); returns (u, v, E_final, E_initial).
 
     Coarse to fine: grids of step ``coarse``, coarse/2, ..., 2 (``iterations`` on the coarsest,
     a quarter as many on each finer one, at least ``fine_iterations``), then ``fine_iterations``
     on the full grid; each level starts from the upsampled displacement of the previous one.
     Heavy-ball ``momentum`` speeds up the Jacobi updates. depth: (H, W) mm. E in mm^2 on the
-    full grid with neighbourhood ``radius``.
+    full grid with neighbourhood ``radius``. Rest lengths use depth steps capped at ``max_slope``
+    times the pixel distance (as the arc lengths do). Safeguard: a level whose relaxation raises
+    its energy is discarded, and if the final energy exceeds the initial one the initial map is
+    returned (E_final = E_initial).
     """
     pts = surface_points(depth, mask)
     p0 = np.stack([u_mm, v_mm]).astype(np.float64)
-    fine = _Stress(pts, mask, radius)
+    fine = _Stress(pts, mask, radius, max_slope)
     e0 = fine.energy(p0)
     disp = np.zeros_like(p0)
     factors = []
@@ -141,11 +148,15 @@ def relax(u_mm: np.ndarray, v_mm: np.ndarray, depth: np.ndarray, mask: np.ndarra
     n_it = int(iterations)
     for f in factors:
         mc = mask[::f, ::f]
-        model = _Stress(pts[:, ::f, ::f], mc, radius)
+        model = _Stress(pts[:, ::f, ::f], mc, radius, max_slope)
         start = p0[:, ::f, ::f] + disp[:, ::f, ::f]
         pc = _run(model, start, max(n_it, fine_iterations), momentum)
-        disp = _upsample(pc - p0[:, ::f, ::f], mc, f, mask.shape)
+        if np.isfinite(pc).all() and model.energy(pc) <= model.energy(start):
+            disp = _upsample(pc - p0[:, ::f, ::f], mc, f, mask.shape)
         n_it //= 4
     p = _run(fine, p0 + disp, fine_iterations, momentum)
     p = p0 + _extend(p - p0, mask)
-    return p[0], p[1], fine.energy(p), e0
+    e1 = fine.energy(p) if np.isfinite(p).all() else np.inf
+    if not e1 <= e0:
+        return p0[0], p0[1], e0, e0
+    return p[0], p[1], e1, e0
