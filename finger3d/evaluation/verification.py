@@ -174,27 +174,56 @@ def _raw_at_pad(img: np.ndarray, truth) -> PrintOut:
     return PrintOut(im, mask, 0.0)
 
 
-def exact_unwarp(img: np.ndarray, truth, margin_px: int = 8) -> PrintOut:
-    """The photo resampled into master-print coordinates (500 ppi) through the truth ``uv`` map:
-    the backward map is the linear interpolation of the scattered (u, v) -> (x, y) samples."""
-    import cv2
-    from scipy.interpolate import LinearNDInterpolator
+def exact_unwarp(img: np.ndarray, truth, margin_px: int = 8, iterations: int = 3) -> PrintOut:
+    """The photo resampled into master-print coordinates (500 ppi) through the truth ``uv`` map.
 
-    u, v = truth.uv[0], truth.uv[1]
+    The backward map (print pixel -> photo pixel) inverts the forward ``uv`` map: a first guess
+    by splatting every photo pixel's (x, y) onto its (u, v) print pixel (normalised Gaussian
+    convolution fills the small gaps), then ``iterations`` Newton steps with the Jacobian of
+    ``uv`` (all vectorised through cv2.remap)."""
+    import cv2
+
+    u, v = truth.uv[0].astype(np.float32), truth.uv[1].astype(np.float32)
     ok = truth.mask & np.isfinite(u) & np.isfinite(v)
-    ys, xs = np.nonzero(ok[::2, ::2])
-    ys, xs = ys * 2, xs * 2
+    ys, xs = np.nonzero(ok)
     pu, pv = u[ys, xs], v[ys, xs]
-    u0, v0 = np.floor(pu.min()) - margin_px, np.floor(pv.min()) - margin_px
+    u0, v0 = float(np.floor(pu.min())) - margin_px, float(np.floor(pv.min())) - margin_px
     w = int(np.ceil(pu.max() - u0)) + margin_px + 1
     h = int(np.ceil(pv.max() - v0)) + margin_px + 1
-    interp = LinearNDInterpolator(np.stack([pu - u0, pv - v0], 1), np.stack([xs, ys], 1).astype(np.float32))
-    gu, gv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    back = interp(gu, gv)
-    map_x = np.nan_to_num(back[..., 0], nan=-1).astype(np.float32)
-    map_y = np.nan_to_num(back[..., 1], nan=-1).astype(np.float32)
-    mask = np.isfinite(back[..., 0])
-    im = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+    iu = np.clip(np.rint(pu - u0).astype(np.int64), 0, w - 1)
+    iv = np.clip(np.rint(pv - v0).astype(np.int64), 0, h - 1)
+    flat = iv * w + iu
+    acc_w = np.bincount(flat, minlength=h * w).reshape(h, w).astype(np.float32)
+    acc_x = np.bincount(flat, weights=xs, minlength=h * w).reshape(h, w).astype(np.float32)
+    acc_y = np.bincount(flat, weights=ys, minlength=h * w).reshape(h, w).astype(np.float32)
+    sw = cv2.GaussianBlur(acc_w, (0, 0), 1.5)
+    mx = cv2.GaussianBlur(acc_x, (0, 0), 1.5) / np.maximum(sw, 1e-6)
+    my = cv2.GaussianBlur(acc_y, (0, 0), 1.5) / np.maximum(sw, 1e-6)
+    mask = sw > 0.05
+    # Newton refinement: find (x, y) with uv(x, y) = (U, V) for every print pixel
+    uf, vf = np.where(ok, u, 0).astype(np.float32), np.where(ok, v, 0).astype(np.float32)
+    dux, duy = np.gradient(uf, axis=1), np.gradient(uf, axis=0)
+    dvx, dvy = np.gradient(vf, axis=1), np.gradient(vf, axis=0)
+    gu, gv = np.meshgrid(np.arange(w, dtype=np.float32) + u0, np.arange(h, dtype=np.float32) + v0)
+    okf = ok.astype(np.float32)
+    for _ in range(iterations):
+        sample = [cv2.remap(a, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                  for a in (uf, vf, dux, duy, dvx, dvy, okf)]
+        su, sv, a11, a12, a21, a22, valid = sample
+        det = a11 * a22 - a12 * a21
+        good = (valid > 0.999) & (np.abs(det) > 1e-4)
+        ru, rv = gu - su, gv - sv
+        dx = np.where(good, (a22 * ru - a12 * rv) / np.where(good, det, 1), 0)
+        dy = np.where(good, (-a21 * ru + a11 * rv) / np.where(good, det, 1), 0)
+        mx = (mx + np.clip(dx, -3, 3)).astype(np.float32)
+        my = (my + np.clip(dy, -3, 3)).astype(np.float32)
+    valid = cv2.remap(okf, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    su = cv2.remap(uf, mx, my, cv2.INTER_LINEAR)
+    sv = cv2.remap(vf, mx, my, cv2.INTER_LINEAR)
+    mask &= (valid > 0.999) & (np.hypot(su - gu, sv - gv) < 1.0)
+    mask = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2) > 0
+    im = cv2.remap(img.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                   borderValue=1.0)
     im[~mask] = 1.0
     return PrintOut(im.astype(np.float32), mask, 0.0)
 

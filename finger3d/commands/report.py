@@ -1,0 +1,53 @@
+"""``finger3d report --out DIR``: every evaluation of the paper in one Markdown report.
+
+Runs the FVC2002 matcher validation, generates (or reuses) the synthetic UNSW-like and
+CL2C-like sets, the matching experiments for the pipeline and the oracle (true shape), the
+unwarping comparison, the real ds1 experiment, the reconstruction table and the gallery, and
+writes ``DIR/report.md`` with figures (PNG + SVG), score CSVs with the exact pair lists, and
+``numbers.json``. The default size fits in about 20 minutes on 2 cores; ``--full`` is larger.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+HELP = "run all evaluations (matching, unwarping, real data, reconstruction) and write a report"
+SKIPPABLE = ("fvc", "unsw", "unwarp", "cl2c", "ds1", "recon", "gallery")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, required=True, help="output folder (report.md, figures/, CSV)")
+    parser.add_argument("--full", action="store_true", help="larger sets (60 + 30 fingers), through Dask")
+    parser.add_argument("--fingers", type=int, default=None, help="fingers of the UNSW-like set")
+    parser.add_argument("--cl2c-fingers", type=int, default=None, help="fingers of the CL2C-like set")
+    parser.add_argument("--workers", type=int, default=2, help="Dask local worker processes (0: serial)")
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (a cluster)")
+    parser.add_argument("--data", type=Path, default=None,
+                        help="folder for the synthetic sets (default OUT/data; reused when present)")
+    parser.add_argument("--sources", default="pipeline,oracle,truth-uv",
+                        help="comma-separated: pipeline (network), oracle (true shape), truth-uv")
+    parser.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(SKIPPABLE)}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import ConfigError
+    from ..evaluation.report import ReportConfig, run_report
+
+    skip = tuple(x for x in args.skip.split(",") if x)
+    bad = [x for x in skip if x not in SKIPPABLE]
+    if bad:
+        raise ConfigError(f"--skip: unknown part(s) {', '.join(bad)}; choose from {', '.join(SKIPPABLE)}")
+    if args.workers < 0:
+        raise ConfigError(f"--workers must be >= 0, got {args.workers}")
+    kw = dict(workers=args.workers, scheduler=args.scheduler, data_dir=args.data,
+              sources=tuple(x for x in args.sources.split(",") if x), skip=skip,
+              command_line="finger3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    if args.fingers is not None:
+        kw["n_unsw"] = args.fingers
+    if args.cl2c_fingers is not None:
+        kw["n_cl2c"] = args.cl2c_fingers
+    cfg = ReportConfig.full_size(args.out, **kw) if args.full else ReportConfig(out=args.out, **kw)
+    run_report(cfg, log=lambda m: print(m, file=sys.stderr, flush=True))
+    return 0
