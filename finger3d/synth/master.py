@@ -20,6 +20,7 @@ Orientation: ridge direction in degrees [0, 180), counter-clockwise on screen fr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -144,7 +145,6 @@ class GaborGrowth:
     """Parameters of the iterated Gabor filtering (SFinGe step 3)."""
 
     n_orientations: int = 16          # orientation bins over [0, pi)
-    period_step: float = 0.02         # relative spacing of the period bins (nearest bin)
     sigma_per_period: float = 0.5     # isotropic envelope sigma / period
     coarse_iterations: int = 8        # iterations at half resolution
     fine_iterations: int = 2          # iterations at full resolution
@@ -153,7 +153,9 @@ class GaborGrowth:
     tile_px: int = 96                 # tile size of the filter bank application (full res)
 
 
+@lru_cache(maxsize=4096)
 def _gabor_1d(sigma: float, k: float, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Even and odd 1D factors g(t) cos(k t), g(t) sin(k t) of a separable Gabor kernel."""
     t = np.arange(-radius, radius + 1, dtype=np.float64)
     g = np.exp(-0.5 * (t / sigma) ** 2)
     return (g * np.cos(k * t)).astype(np.float32), (g * np.sin(k * t)).astype(np.float32)
@@ -163,13 +165,12 @@ def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
                       params: GaborGrowth, tile: int, quadrature: bool = False) -> np.ndarray:
     """Filter ``img`` with a Gabor tuned per pixel to ``theta`` (rad) and ``period`` (px).
 
-    With ``quadrature`` the complex response (even + i odd part) is returned, its phase
-    increasing along the ridge normal (sin theta, cos theta) in array coordinates.
-
-    Orientation is interpolated linearly between the two nearest of ``n_orientations`` bins,
-    the period rounded to the nearest bin of a log-spaced set ``period_step`` apart (so the
-    grown ridges keep the map's period within about 1%). Each tile runs only the filters
-    its pixels use.
+    The image is processed in tiles; in each tile the period is the tile's median (the map is
+    smooth: it varies ~2% across a tile) and the orientation is interpolated linearly between
+    the two nearest of ``n_orientations`` bins, so a tile runs only the 2-4 filters it needs.
+    Kernels are separable complex Gabors with an isotropic envelope (two ``sepFilter2D`` for
+    the even part). With ``quadrature`` the complex response (even + i odd part) is returned,
+    its phase increasing along the ridge normal (sin theta, cos theta) in array coordinates.
     """
     h, w = img.shape
     no = params.n_orientations
@@ -177,66 +178,54 @@ def gabor_bank_filter(img: np.ndarray, theta: np.ndarray, period: np.ndarray,
     i0 = np.floor(pos).astype(np.int32) % no
     frac = (pos - np.floor(pos)).astype(np.float32)
     i1 = (i0 + 1) % no
-    # period bins evenly spaced in log period, ``period_step`` apart (nearest bin)
-    tmin, tmax = float(period.min()), float(period.max())
-    nt = max(1, int(np.ceil(np.log(tmax / tmin) / np.log1p(params.period_step))) + 1)
-    periods = tmin * (1.0 + params.period_step) ** np.arange(nt)
-    jbin = np.clip(np.rint(np.log(period / tmin) / np.log1p(params.period_step)), 0, nt - 1
-                   ).astype(np.int32)
-    radius = int(np.ceil(3.0 * params.sigma_per_period * tmax))
-    kernels = {}
+    radius = int(np.ceil(3.0 * params.sigma_per_period * float(period.max())))
     out = np.zeros(img.shape, np.complex64 if quadrature else np.float32)
     padded = cv2.copyMakeBorder(img, radius, radius, radius, radius, cv2.BORDER_REFLECT)
+    border = cv2.BORDER_REFLECT
     for ty in range(0, h, tile):          # loop over tiles (tens), not pixels
         for tx in range(0, w, tile):
             sl = (slice(ty, min(ty + tile, h)), slice(tx, min(tx + tile, w)))
-            a0, a1, fr, jb = i0[sl], i1[sl], frac[sl], jbin[sl]
-            codes = np.unique(np.concatenate([(a0 * nt + jb).ravel(), (a1 * nt + jb).ravel()]))
-            roi = padded[sl[0].start:sl[0].stop + 2 * radius, sl[1].start:sl[1].stop + 2 * radius]
+            a0, a1, fr = i0[sl], i1[sl], frac[sl]
+            # tile period rounded to 0.5% so that kernels are shared between tiles
+            t_per = float(np.exp(np.round(np.log(np.median(period[sl])) / 0.005) * 0.005))
+            k = 2.0 * np.pi / t_per
+            sig = params.sigma_per_period * t_per
+            rad = min(radius, int(np.ceil(3.0 * sig)))
+            roi = padded[sl[0].start + radius - rad:sl[0].stop + radius + rad,
+                         sl[1].start + radius - rad:sl[1].stop + radius + rad]
             acc = np.zeros(a0.shape, out.dtype)
-            for code in codes:           # a few filters per tile
-                oi, pj = divmod(int(code), nt)
+            inner = (slice(rad, roi.shape[0] - rad), slice(rad, roi.shape[1] - rad))
+            for oi in np.unique(np.concatenate([a0.ravel(), a1.ravel()])):  # 2-4 per tile
                 wgt = np.where(a0 == oi, 1.0 - fr, 0.0) + np.where(a1 == oi, fr, 0.0)
-                wgt = wgt * (jb == pj)
-                if not np.any(wgt):
-                    continue
-                key = (oi, pj)
-                if key not in kernels:
-                    ang = oi * np.pi / no
-                    k = 2.0 * np.pi / periods[pj]
-                    sig = params.sigma_per_period * periods[pj]
-                    # ridge normal in array coordinates (y down): (sin a, cos a)
-                    kernels[key] = (_gabor_1d(sig, k * np.sin(ang), radius),
-                                    _gabor_1d(sig, k * np.cos(ang), radius))
-                (cx, sx), (cy, sy) = kernels[key]
-                r = (cv2.sepFilter2D(roi, cv2.CV_32F, cx, cy, borderType=cv2.BORDER_REFLECT)
-                     - cv2.sepFilter2D(roi, cv2.CV_32F, sx, sy, borderType=cv2.BORDER_REFLECT))
+                ang = float(oi) * np.pi / no
+                # ridge normal in array coordinates (y down): (sin a, cos a)
+                cx, sx = _gabor_1d(round(sig, 6), round(k * np.sin(ang), 9), rad)
+                cy, sy = _gabor_1d(round(sig, 6), round(k * np.cos(ang), 9), rad)
+                r = (cv2.sepFilter2D(roi, cv2.CV_32F, cx, cy, borderType=border)
+                     - cv2.sepFilter2D(roi, cv2.CV_32F, sx, sy, borderType=border))[inner]
                 if quadrature:
                     # bin 0 as the upper neighbour of the last bin stands for angle pi: its
                     # normal is reversed, so its odd part changes sign
                     sign = np.where((oi == 0) & (a0 == no - 1), -1.0, 1.0)
                     wq = np.where(a0 == oi, 1.0 - fr, 0.0) + np.where(a1 == oi, fr * sign, 0.0)
-                    wq = wq * (jb == pj)
                     # sepFilter2D correlates: minus sign turns the odd part into a convolution
-                    q = -(cv2.sepFilter2D(roi, cv2.CV_32F, sx, cy, borderType=cv2.BORDER_REFLECT)
-                          + cv2.sepFilter2D(roi, cv2.CV_32F, cx, sy, borderType=cv2.BORDER_REFLECT))
-                    acc += (wgt * r[radius:-radius, radius:-radius]
-                            + 1j * wq * q[radius:-radius, radius:-radius])
+                    q = -(cv2.sepFilter2D(roi, cv2.CV_32F, sx, cy, borderType=border)
+                          + cv2.sepFilter2D(roi, cv2.CV_32F, cx, sy, borderType=border))[inner]
+                    acc += wgt * r + 1j * (wq * q)
                 else:
-                    acc += wgt * r[radius:-radius, radius:-radius]
+                    acc += wgt * r
             out[sl] = acc
     return out
 
 
-def measured_period(ridge_pm: np.ndarray, theta: np.ndarray, target_px: np.ndarray,
-                    params: GaborGrowth) -> np.ndarray:
-    """Local ridge period (px) of a grown pattern, from the phase gradient of its quadrature
-    Gabor response along the ridge normal, smoothed with |response|^2 weights over ~1 period.
+def measured_period(z: np.ndarray, theta: np.ndarray, target_px: np.ndarray) -> np.ndarray:
+    """Local ridge period (px) of a grown pattern from the phase gradient of its complex
+    (quadrature) Gabor response ``z`` along the ridge normal, smoothed with |z|^2 weights over
+    about one period.
 
     The growth follows ``target_px`` only within a few percent (more near cores); this is the
     period the ridges actually have, so it is the one the ground truth reports.
     """
-    z = gabor_bank_filter(ridge_pm, theta, target_px, params, params.tile_px, quadrature=True)
     zp = np.pad(z, 1, mode="edge")
     # exact phase differences between neighbours (a finite difference of z would shrink k)
     kx = 0.5 * np.angle(zp[1:-1, 2:] * np.conj(zp[1:-1, :-2]))
@@ -246,8 +235,7 @@ def measured_period(ridge_pm: np.ndarray, theta: np.ndarray, target_px: np.ndarr
     sigma = float(np.mean(target_px))
     num = cv2.GaussianBlur(kn, (0, 0), sigma)
     den = cv2.GaussianBlur(power, (0, 0), sigma) + 1e-12
-    k = num / den
-    period = 2.0 * np.pi / np.maximum(k, 1e-3)
+    period = 2.0 * np.pi / np.maximum(num / den, 1e-3)
     return np.clip(period, 0.7 * target_px, 1.3 * target_px).astype(np.float32)
 
 
@@ -260,11 +248,12 @@ def _normalise(r: np.ndarray, sigma: float, gain: float) -> np.ndarray:
 
 
 def grow_ridges(theta: np.ndarray, period_px: np.ndarray, rng: np.random.Generator,
-                params: GaborGrowth = GaborGrowth()) -> np.ndarray:
+                params: GaborGrowth = GaborGrowth()) -> tuple[np.ndarray, np.ndarray]:
     """Grow a ridge pattern in [-1, 1] (+1 = ridge crest) by iterated Gabor filtering.
 
     Starts from sparse random spikes at half resolution, iterates with a saturating
-    normalisation, then refines at full resolution.
+    normalisation, then refines at full resolution. Returns (pattern, complex response of the
+    last iteration), the latter for ``measured_period``.
     """
     h, w = theta.shape
     hh, wh = (h + 1) // 2, (w + 1) // 2
@@ -285,10 +274,15 @@ def grow_ridges(theta: np.ndarray, period_px: np.ndarray, rng: np.random.Generat
         r = gabor_bank_filter(img, theta_h, period_h, params, params.tile_px // 2)
         img = _normalise(r, 0.6 * float(np.mean(period_h)), params.gain)
     img = cv2.resize(img, (w, h), interpolation=cv2.INTER_CUBIC)
-    for _ in range(params.fine_iterations):
-        r = gabor_bank_filter(img, theta, period_px, params, params.tile_px)
+    z = None
+    for it in range(max(1, params.fine_iterations)):
+        last = it == max(1, params.fine_iterations) - 1
+        r = gabor_bank_filter(img, theta, period_px, params, params.tile_px, quadrature=last)
+        if last:
+            z = r
+            r = r.real
         img = _normalise(r, 0.6 * float(np.mean(period_px)), params.gain)
-    return img
+    return img, z
 
 
 # ----------------------------------------------------------------------------------- master
@@ -318,8 +312,8 @@ def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
     cores, deltas = _singularities_mm(pattern, rng)
     theta = orientation_field(shape, centre_xy, pattern, cores, deltas, rng)
     target = period_field(shape, centre_xy, mean_period_mm, rng)
-    ridge_pm = grow_ridges(theta, target, rng, growth)
-    period = measured_period(ridge_pm, theta, target, growth)
+    ridge_pm, response = grow_ridges(theta, target, rng, growth)
+    period = measured_period(response, theta, target)
     if mask is None:
         yy, xx = np.mgrid[0:h, 0:w]
         mask = ((xx - w / 2) / (0.48 * w)) ** 2 + ((yy - h / 2) / (0.48 * h)) ** 2 <= 1.0

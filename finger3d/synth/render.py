@@ -219,13 +219,16 @@ def ray_cast(shape: FingerShape, camera: Camera, pose: Pose, coarse: int = 8) ->
     for new_step, window, march_step in ((2, 3.0, 0.1), (1, 1.0, 0.1)):
         factor = step // new_step
         nh, nw, xs, ys = grid(new_step)
-        t_fill = _nearest_fill(t_map, hit)
-        src_x = (xs - (step - 1) / 2.0) / step
-        src_y = (ys - (step - 1) / 2.0) / step
-        sy = src_y[:, None] + 0 * src_x[None, :]
-        sx = src_x[None, :] + 0 * src_y[:, None]
-        t_up = bilinear(t_fill, sy, sx)
-        slope_up = None if slope_map is None else bilinear(_nearest_fill(slope_map, hit), sy, sx)
+        ch, cw = hit.shape
+
+        def upsample(values: np.ndarray) -> np.ndarray:
+            # pixel-centre aligned bilinear upsampling by ``factor`` (initial guesses only)
+            filled = _nearest_fill(values, hit).astype(np.float32)
+            return cv2.resize(filled, (cw * factor, ch * factor),
+                              interpolation=cv2.INTER_LINEAR)[:nh, :nw].astype(np.float64)
+
+        t_up = upsample(t_map)
+        slope_up = None if slope_map is None else upsample(slope_map)
         inner = ndimage.binary_erosion(hit, np.ones((3, 3)), border_value=0)
         near = ndimage.binary_dilation(hit, np.ones((3, 3))) & ~inner
         up = lambda m: np.repeat(np.repeat(m, factor, 0), factor, 1)[:nh, :nw]  # noqa: E731
@@ -427,23 +430,24 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
     ridge_dev = ridge - 0.5
     if imaging.polarity == "dark":
         albedo = imaging.skin_albedo * (1.0 - imaging.ridge_contrast * (ridge_dev + 0.5))
-        gloss = 0.6 + 0.8 * ridge_dev
     else:
         albedo = imaging.skin_albedo * (1.0 - imaging.ridge_contrast * (0.5 - ridge_dev))
-        gloss = 0.6 + 0.8 * ridge_dev
-    view = -pts_c / np.linalg.norm(pts_c, axis=0, keepdims=True)
+    gloss = 0.6 + 0.8 * ridge_dev                 # ridge crests are glossier (sweat, relief)
+    n32 = normal.astype(np.float32)
+    p32 = pts_c.astype(np.float32)
+    view = -p32 / np.linalg.norm(p32, axis=0, keepdims=True)
     z_pad = float(np.percentile(z, 5))
-    diffuse = np.zeros_like(z)
-    spec = np.zeros_like(z)
+    diffuse = np.zeros(z.shape, np.float32)
+    spec = np.zeros(z.shape, np.float32)
     for lx, ly, lz in imaging.lights_mm:          # a few lights, not pixels
-        vec = np.array([lx, ly, lz])[:, None] - pts_c
-        dist = np.linalg.norm(vec, axis=0)
+        vec = np.array([lx, ly, lz], np.float32)[:, None] - p32
+        dist = np.sqrt(np.sum(vec * vec, axis=0))
         l_dir = vec / dist
-        att = (z_pad / dist) ** 2
-        diffuse += att * np.maximum(np.sum(normal * l_dir, axis=0), 0.0)
+        att = np.square(np.float32(z_pad) / dist)
+        diffuse += att * np.maximum(np.sum(n32 * l_dir, axis=0), 0.0)
         half = l_dir + view
-        half /= np.linalg.norm(half, axis=0, keepdims=True)
-        spec += att * np.maximum(np.sum(normal * half, axis=0), 0.0) ** imaging.shininess
+        half /= np.sqrt(np.sum(half * half, axis=0))
+        spec += att * np.maximum(np.sum(n32 * half, axis=0), 0.0) ** np.float32(imaging.shininess)
     n_l = len(imaging.lights_mm)
     radiance = (albedo * (imaging.ambient + imaging.diffuse * diffuse / n_l)
                 + imaging.specular * gloss * spec / n_l)
@@ -457,11 +461,13 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
     sigma[m] = np.hypot(imaging.optics_sigma_px, imaging.defocus_px_per_mm * np.abs(z - zfocus))
     stack = [img if s == 0 else cv2.GaussianBlur(img, (0, 0), float(s)) for s in DEFOCUS_SIGMAS]
     img = blur_stack_sample(stack, DEFOCUS_SIGMAS, sigma)
-    yy, xx = np.mgrid[0:h, 0:w]
-    r2 = ((xx - camera.cx) ** 2 + (yy - camera.cy) ** 2) / (camera.cx ** 2 + camera.cy ** 2)
-    img = img * (1.0 - imaging.vignetting * r2).astype(np.float32)
-    noise_sd = np.sqrt(imaging.read_noise ** 2 + imaging.shot_noise * np.clip(img, 0, None))
-    img = img + noise_sd * rng.standard_normal((h, w)).astype(np.float32)
+    xs = ((np.arange(w, dtype=np.float32) - camera.cx) ** 2)[None, :]
+    ys = ((np.arange(h, dtype=np.float32) - camera.cy) ** 2)[:, None]
+    r2 = (xs + ys) / np.float32(camera.cx ** 2 + camera.cy ** 2)
+    img = img * (1.0 - np.float32(imaging.vignetting) * r2)
+    noise_sd = np.sqrt(np.float32(imaging.read_noise ** 2)
+                       + np.float32(imaging.shot_noise) * np.clip(img, 0, None))
+    img = img + noise_sd * rng.standard_normal((h, w), dtype=np.float32)
     image = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
     # truth maps

@@ -144,7 +144,7 @@ class FingerShape:
         return radius - self.rho(p, phi), p, phi
 
     # ------------------------------------------------------------------ arc length
-    def arc_length_tables(self, n_p: int = 700, n_phi: int = 1081) -> "ArcLengthTables":
+    def arc_length_tables(self, n_p: int = 420, n_phi: int = 1081) -> "ArcLengthTables":
         """Tables of u(p, phi) and v(p) (mm) on a regular (p, phi) grid, for fast look-up."""
         ps = np.linspace(self.p_min, self.p_max, n_p)
         phis = np.linspace(-np.pi, np.pi, n_phi)
