@@ -89,7 +89,10 @@ def read_image(path: str | os.PathLike, max_megapixels: float = DEFAULT_MAX_MEGA
 
 def decode_image(data: bytes, name: str | None = None,
                  max_megapixels: float = DEFAULT_MAX_MEGAPIXELS) -> np.ndarray:
-    """Decode encoded image bytes (PNG, JPEG, BMP, TIFF) to float32 grey in [0, 1]."""
+    """Decode encoded image bytes (PNG, JPEG, BMP, TIFF) to float32 grey in [0, 1].
+
+    An EXIF orientation tag is applied (the array is the picture as a viewer shows it).
+    """
     from PIL import Image, UnidentifiedImageError
 
     if len(data) == 0:
@@ -100,6 +103,7 @@ def decode_image(data: bytes, name: str | None = None,
             warnings.simplefilter("ignore")  # PIL warns about corrupt metadata; we fail or not
             check_image_size((im.height, im.width), name, max_megapixels)
             im.load()
+            im = _exif_upright(im)
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(im).astype(np.uint16) if im.mode != "I" else np.asarray(im)
                 if arr.dtype == np.int32:
@@ -118,6 +122,17 @@ def decode_image(data: bytes, name: str | None = None,
     except Exception as exc:  # PIL raises assorted errors on hostile bytes
         raise ImageDecodeError(f"corrupt image ({type(exc).__name__})", name) from None
     return as_float_image(arr, name)
+
+
+def _exif_upright(im):
+    """Apply a JPEG/TIFF EXIF orientation tag (phone photos), so pixels are as displayed; an
+    unreadable tag leaves the image as stored."""
+    from PIL import ImageOps
+
+    try:
+        return ImageOps.exif_transpose(im)
+    except Exception:  # noqa: BLE001 - corrupt EXIF must not reject a readable image
+        return im
 
 
 def load_image(image_or_path, max_megapixels: float = DEFAULT_MAX_MEGAPIXELS) -> tuple[np.ndarray, str | None]:

@@ -157,3 +157,16 @@ def test_atomic_files_get_the_usual_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask
+
+
+def test_exif_orientation_is_applied(tmp_path):
+    img = np.zeros((80, 120), np.uint8)
+    img[:10, :] = 255  # a bright band at the top
+    im = Image.fromarray(img)
+    exif = Image.Exif()
+    exif[0x0112] = 6  # "rotate 90 CW to display"
+    p = tmp_path / "phone.jpg"
+    im.save(p, exif=exif.tobytes(), quality=95)
+    out = read_image(p)
+    assert out.shape == (120, 80)
+    assert out[:, -10:].mean() > 0.8  # the band is on the right once displayed upright
