@@ -20,6 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--margin", type=int, default=3, help="border px removed (paper: 3)")
     p.add_argument("--limit", type=int, default=None, help="first N captures only")
     p.add_argument("--csv", type=Path, default=None, help="write per-capture errors here")
+    p.add_argument("--no-ours", action="store_true", help="skip the shipped network (baselines only)")
+    p.add_argument("--include", type=Path, action="append", default=[], metavar="CSV",
+                   help="merge per-capture errors of an earlier run (its --csv) into the table")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -36,14 +39,27 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--variant expects NAME=WEIGHTS, got {v!r}")
         name, path = v.split("=", 1)
         variants[name] = path
+    from ..evaluation.reconstruction import read_csv
+
     methods = default_methods(str(args.weights) if args.weights else None, variants,
                               baselines=not args.no_baselines)
-    results = evaluate_folder(args.data, methods, limit=args.limit,
-                              integration_method=args.integration, margin_px=args.margin,
-                              progress=not args.quiet, log=lambda s: print(s, file=sys.stderr))
+    if args.no_ours:
+        methods = [m for m in methods if m.name != "ours"]
+    results = []
+    if methods:
+        results = evaluate_folder(args.data, methods, limit=args.limit,
+                                  integration_method=args.integration, margin_px=args.margin,
+                                  progress=not args.quiet,
+                                  log=lambda s: print(s, file=sys.stderr))
+    if args.csv and results:
+        write_csv(results, args.csv)
+    for extra in args.include:
+        results += read_csv(extra)
+    order = ["ours", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
+    results.sort(key=lambda r: order.index(r.method) if r.method in order else len(order))
     title = (f"Reconstruction errors on {args.data} ({args.integration} integration, "
              f"{args.margin} px margin removed; gradient in mm per preprocessed px)")
     print(format_table(results, title))
     if args.csv:
-        print(f"per-capture errors: {write_csv(results, args.csv)}")
+        print(f"per-capture errors: {args.csv}")
     return 0

@@ -185,6 +185,7 @@ class Method:
     name: str
     kind: str                       # "network" | "ellipse" | "texture" | "truth"
     weights: str | None = None      # for "network"
+    threads: int = 1                # torch threads for "network"
     _estimator: Any = field(default=None, repr=False)
 
     def run(self, prep: Any, truth: dict[str, np.ndarray]
@@ -193,7 +194,8 @@ class Method:
             if self._estimator is None:
                 from ..network.infer import GradientEstimator
 
-                self._estimator = GradientEstimator(self.weights)
+                # one thread: on a shared, oversubscribed CPU two torch threads ran ~10x slower
+                self._estimator = GradientEstimator(self.weights, threads=self.threads)
             out = self._estimator.predict(prep.image, prep.mask)
             return out.gradient, out.orientation, out.period
         if self.kind == "ellipse":
@@ -346,3 +348,25 @@ def write_csv(results: list[CaptureErrors], path: str | Path) -> Path:
         w.writeheader()
         w.writerows(rows)
     return path
+
+
+def read_csv(path: str | Path) -> list[CaptureErrors]:
+    """Per-capture errors written by ``write_csv`` (to merge runs into one table)."""
+    from dataclasses import fields
+
+    names = {f.name: f.type for f in fields(CaptureErrors)}
+    out = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            kw: dict[str, Any] = {}
+            for k, v in r.items():
+                if k not in names:
+                    continue
+                if k in ("name", "view", "method"):
+                    kw[k] = v
+                elif k == "pixels":
+                    kw[k] = int(v)
+                else:
+                    kw[k] = float(v) if v not in ("", "nan") else float("nan")
+            out.append(CaptureErrors(**kw))
+    return out

@@ -42,9 +42,15 @@ class Sample:
     meta: dict[str, Any] = field(default_factory=dict)   # view, finger, capture, seed, source
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, image=self.image, mask=self.mask, mask8=self.mask8,
+        """Write atomically (a concurrent reader never sees a partial file)."""
+        import os
+
+        path = Path(path)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        np.savez_compressed(tmp, image=self.image, mask=self.mask, mask8=self.mask8,
                             ori8=self.ori8, per8=self.per8, slope8=self.slope8,
                             meta_json=json.dumps(self.meta))
+        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: Path) -> "Sample":

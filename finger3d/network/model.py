@@ -39,7 +39,7 @@ class ModelSpec:
 
     variant: Variant = "ours"
     widths: tuple[int, int, int] = (8, 16, 32)    # feature channels at 1, 1/2, 1/4 resolution
-    head: int = 48                                # channels of each block at 1/8
+    head: int = 32                                # channels of each block at 1/8
     grad_dilations: tuple[int, int, int] = (1, 2, 4)  # gradient block (larger receptive field)
     n_orientations: int = N_ORIENTATIONS
 

@@ -39,16 +39,16 @@ class TrainConfig:
     out: str                           # run folder: checkpoint.pt, log.csv, log.png, gradnet.pt
     variant: str = "ours"
     widths: tuple[int, int, int] = (8, 16, 32)
-    head: int = 48
+    head: int = 32
     seed: int = 0
     patch: int = 160                   # preprocessed px (multiple of 8)
     batch_size: int = 8
     steps_per_epoch: int = 100
-    epochs_front: int = 8              # stage 1: front poses only
-    epochs_side: int = 8               # stage 2: all poses
+    epochs_front: int = 6              # stage 1: front poses only
+    epochs_side: int = 12              # stage 2: all poses
     lr: float = 1e-3                   # Adam, stage 1 (cosine-decayed to lr/10 in each stage)
     lr_side: float = 5e-4              # stage 2
-    threads: int = 2
+    threads: int = 1                   # 2 threads ran 10x slower on the shared 2 cores (OMP spin)
     val_fraction: float = 0.1          # fingers held out of training for the per-epoch check
     max_minutes: float | None = None   # stop (and save) when the wall time exceeds this
     plot: bool = True                  # write train_log.png after every epoch
