@@ -218,3 +218,28 @@ def test_a_slow_unwarp_does_not_block_another_method(config):
     finally:
         uw.unwarp = real
     assert set(r.unwarped_methods) == {"raw", "nonparametric"}
+
+
+@pytest.mark.benchmark
+@needs_weights
+def test_benchmark_pipeline_goals():
+    """Issue 5 goals on a ~640x480 preprocessed frame (run with ``-m benchmark`` on a quiet
+    machine; ``finger3d bench`` prints the full table)."""
+    import statistics
+    import time as _time
+
+    from finger3d.commands.bench import default_bench_image
+
+    cfg = PipelineConfig(network=NetworkConfig(threads=2))
+    finger3d.reconstruct(default_bench_image(), cfg).unwarp("ellipsoidal")  # warm-up
+    whole, recon = [], []
+    for _ in range(5):
+        t0 = _time.perf_counter()
+        r = finger3d.reconstruct(default_bench_image(), cfg)
+        r.unwarp("ellipsoidal")
+        whole.append(_time.perf_counter() - t0)
+        recon.append(r.timings["integration"] + r.timings["unwarp:ellipsoidal"])
+    print(f"whole {statistics.median(whole):.3f} s, reconstruction+ellipsoidal "
+          f"{statistics.median(recon) * 1000:.1f} ms")
+    assert statistics.median(whole) <= 0.4
+    assert statistics.median(recon) <= 0.025
