@@ -176,3 +176,18 @@ def test_same_seed_same_bytes_different_seed_different(tmp_path):
     assert not np.array_equal(a.master.image, c.master.image)
     assert not np.array_equal(a.captures[0]["front"].image, c.captures[0]["front"].image)
     assert finger_seed(0, 1) != finger_seed(0, 2) and finger_seed(0, 1) == finger_seed(0, 1)
+
+
+def test_true_orientation_matches_the_rendered_ridges(sample):
+    """The classical structure-tensor orientation of the photo agrees with the true one (deg,
+    CCW on screen from +x) on the camera-facing part of every view."""
+    from finger3d.ridges import orientation_field
+
+    for view in ("front", "left", "right"):
+        cap = sample.captures[0][view]
+        t = cap.truth
+        est = orientation_field(cap.image.astype(np.float32) / 255.0, t.mask, 1.0, 8.0)
+        sel = t.mask & (-t.normals[2] > 0.8)
+        diff = np.abs((est[sel] - t.orientation[sel] + 90.0) % 180.0 - 90.0)
+        assert np.median(diff) < 5.0, (view, np.median(diff))
+        assert np.percentile(diff, 90) < 15.0, (view, np.percentile(diff, 90))
