@@ -51,13 +51,6 @@ class Integration:
     unreached: int = 0
 
 
-def _clean(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    mask = np.asarray(mask, bool) & np.isfinite(gx) & np.isfinite(gy)
-    gx = np.where(mask, gx, 0.0).astype(np.float64)
-    gy = np.where(mask, gy, 0.0).astype(np.float64)
-    return gx, gy, mask
-
-
 def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px: int = 3) -> tuple[int, int]:
     """Integration start point (paper: the minimum of |g| inside the mask), as (x, y) pixels.
 
@@ -86,229 +79,354 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
 
 
 def _cumtrapz(g: np.ndarray, axis: int) -> np.ndarray:
-    """Cumulative trapezoid sum along ``axis`` (unit steps), 0 at index 0."""
-    g = np.moveaxis(g, axis, -1)
-    out = np.zeros_like(g)
-    np.cumsum(0.5 * (g[..., 1:] + g[..., :-1]), axis=-1, out=out[..., 1:])
-    return np.moveaxis(out, -1, axis)
+    """Cumulative trapezoid sum along ``axis`` (unit steps), 0 at index 0.
 
-
-def _segment_inside(mask: np.ndarray, ref: np.ndarray | int, axis: int) -> np.ndarray:
-    """True where the straight segment from index ``ref`` to the pixel along ``axis`` is all inside.
-
-    ``ref`` is a scalar or an array broadcastable along the other axis.
+    sum_{k=1..i} (g_k + g_{k-1}) / 2 = cumsum(g)_i - (g_i + g_0) / 2: one cumulative sum.
     """
-    outside = np.cumsum(~mask, axis=axis)  # number of outside pixels at index <= i
-    n = mask.shape[axis]
-    idx = np.arange(n).reshape((-1, 1) if axis == 0 else (1, -1))
-    ref = np.asarray(ref)
-    if axis == 0:
-        o_ref = outside[ref, np.arange(mask.shape[1])] if ref.ndim else outside[int(ref)][None, :]
-        m_ref = mask[ref, np.arange(mask.shape[1])] if ref.ndim else mask[int(ref)][None, :]
-        ref_b = ref[None, :] if ref.ndim else ref
-    else:
-        o_ref = (outside[np.arange(mask.shape[0]), ref] if ref.ndim else outside[:, int(ref)])[:, None]
-        m_ref = (mask[np.arange(mask.shape[0]), ref] if ref.ndim else mask[:, int(ref)])[:, None]
-        ref_b = ref[:, None] if ref.ndim else ref
-    # outside count over the closed segment [min(ref, i), max(ref, i)]
-    lo_is_ref = idx >= ref_b
-    count = np.where(lo_is_ref, outside - o_ref + (~m_ref), o_ref - outside + (~mask))
-    return (count == 0) & mask
+    out = np.cumsum(g, axis=axis)
+    out -= 0.5 * g
+    out -= 0.5 * (g[:1] if axis == 0 else g[:, :1])
+    return out
+
+
+def _run_bounds(mask: np.ndarray, ref: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and last row of the run of ``mask`` that contains row ``ref``, for every column.
+
+    A straight vertical segment from row ``ref`` to row y stays inside the mask iff
+    lo <= y <= hi. Columns where (ref, x) is outside get an empty run (lo > hi).
+    """
+    h = mask.shape[0]
+    up = ~mask[ref::-1]                       # rows ref, ref-1, ..., 0
+    down = ~mask[ref:]                        # rows ref, ref+1, ..., h-1
+    k_up = np.where(up.any(0), up.argmax(0), ref + 1)
+    k_down = np.where(down.any(0), down.argmax(0), h - ref)
+    return ref - k_up + 1, ref + k_down - 1
 
 
 def _two_path(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Algorithm 2 on the full grid; returns (depth with NaN where unreached, reached mask)."""
+    """Algorithm 2 on the full grid; returns (depth with NaN where unreached, reached mask).
+
+    Path 1 runs along row c_y to column x, then along column x; path 2 along column c_x to row
+    y, then along row y. A path is usable where its two straight segments stay inside the mask
+    (run bounds per column / row); where both are, the depth is their mean.
+    """
     cx, cy = start
+    h, w = mask.shape
     cum_x = _cumtrapz(gx, axis=1)  # along rows
     cum_y = _cumtrapz(gy, axis=0)  # along columns
-    # path 1: along row cy to column x, then along column x to row y
-    z1 = (cum_x[cy] - cum_x[cy, cx])[None, :] + (cum_y - cum_y[cy][None, :])
-    # path 2: along column cx to row y, then along row y to column x
-    z2 = (cum_y[:, cx] - cum_y[cy, cx])[:, None] + (cum_x - cum_x[:, cx][:, None])
-    row_ok = _segment_inside(mask[cy:cy + 1], cx, axis=1)[0]          # (W,) row cy from cx
-    col_ok = _segment_inside(mask[:, cx:cx + 1], cy, axis=0)[:, 0]      # (H,) column cx from cy
-    ok1 = row_ok[None, :] & _segment_inside(mask, cy, axis=0)
-    ok2 = col_ok[:, None] & _segment_inside(mask, cx, axis=1)
-    both = ok1 & ok2
-    depth = np.full(mask.shape, np.nan)
-    depth[both] = 0.5 * (z1[both] + z2[both])
+    # z1 = cum_y + row1[x], z2 = cum_x + col2[y]
+    row1 = cum_x[cy] - cum_x[cy, cx] - cum_y[cy]
+    col2 = cum_y[:, cx] - cum_y[cy, cx] - cum_x[:, cx]
+    # reachability: path 1 needs row cy inside from cx to x, then column x inside from cy to y
+    r_lo, r_hi = _run_bounds(mask[cy:cy + 1, :].T, cx)        # run of row cy through cx (scalars)
+    c_lo, c_hi = _run_bounds(mask[:, cx:cx + 1], cy)          # run of column cx through cy
+    lo1, hi1 = _run_bounds(mask, cy)                          # per column x
+    lo2, hi2 = _run_bounds(mask.T, cx)                        # per row y
+    xs = np.arange(w)
+    ys = np.arange(h)
+    lo1 = np.where((xs >= r_lo[0]) & (xs <= r_hi[0]), lo1, h)
+    lo2 = np.where((ys >= c_lo[0]) & (ys <= c_hi[0]), lo2, w)
+    ok1 = (ys[:, None] >= lo1[None, :]) & (ys[:, None] <= hi1[None, :])
+    ok2 = (xs[None, :] >= lo2[:, None]) & (xs[None, :] <= hi2[:, None])
+    depth = cum_x + cum_y
+    depth += row1[None, :]
+    depth += col2[:, None]
+    depth *= 0.5
     only1 = ok1 & ~ok2
     only2 = ok2 & ~ok1
-    depth[only1] = z1[only1]
-    depth[only2] = z2[only2]
-    return depth, ok1 | ok2
+    if only1.any():
+        depth[only1] = (cum_y + row1[None, :])[only1]
+    if only2.any():
+        depth[only2] = (cum_x + col2[:, None])[only2]
+    depth -= depth[cy, cx]             # exactly 0 at the start (the sums leave ~1e-16)
+    reached = ok1 | ok2
+    depth[~reached] = np.nan
+    return depth, reached
 
 
 # ----------------------------------------------------------------------------- least squares
 
 
-def _edge_targets(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray):
-    """Edge weights (1 inside, 0 else), and the normal-equation RHS D^T b on the full grid."""
-    ex = mask[:, :-1] & mask[:, 1:]
-    ey = mask[:-1, :] & mask[1:, :]
-    tx = np.where(ex, 0.5 * (gx[:, :-1] + gx[:, 1:]), 0.0)
-    ty = np.where(ey, 0.5 * (gy[:-1, :] + gy[1:, :]), 0.0)
-    rhs = np.zeros(mask.shape)
-    rhs[:, 1:] += tx      # edge residual z_j - z_i - t: +t at j (right / lower pixel), -t at i
-    rhs[:, :-1] -= tx
-    rhs[1:, :] += ty
-    rhs[:-1, :] -= ty
-    return ex.astype(np.float64), ey.astype(np.float64), rhs
+def _edge_weights(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """float32 weights of the 4-neighbour edges inside ``mask``: (h, w-1) along x, (h-1, w) along y."""
+    wx = (mask[:, :-1] & mask[:, 1:]).astype(np.float32)
+    wy = (mask[:-1, :] & mask[1:, :]).astype(np.float32)
+    return wx, wy
 
 
-def _grid_operator(wx: np.ndarray, wy: np.ndarray, extra: np.ndarray) -> tuple[sp.dia_matrix, np.ndarray]:
-    """Weighted grid Laplacian + diag(extra) on the whole (h, w) grid, as a 5-diagonal matrix.
+def _divergence(fx: np.ndarray, fy: np.ndarray, shape: tuple[int, int], dtype=np.float64) -> np.ndarray:
+    """D^T of edge values: +f at the right / lower pixel of each edge, -f at the left / upper one."""
+    out = np.zeros(shape, dtype)
+    out[:, 1:] += fx
+    out[:, :-1] -= fx
+    out[1:, :] += fy
+    out[:-1, :] -= fy
+    return out
 
-    wx (h, w-1): weight of edge (y, x)-(y, x+1); wy (h-1, w): of (y, x)-(y+1, x). Pixels with no
-    edges are decoupled by their ``extra`` diagonal. Returns (matrix, diagonal).
+
+def _edge_targets(gx: np.ndarray, gy: np.ndarray, wx: np.ndarray, wy: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Trapezoid edge targets t = (g_i + g_j) / 2 (float64), 0 on edges outside the mask."""
+    tx = gx[:, :-1] + gx[:, 1:]
+    tx *= 0.5 * wx
+    ty = gy[:-1, :] + gy[1:, :]
+    ty *= 0.5 * wy
+    return tx, ty
+
+
+_NEIGHBOURS = -np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], np.float32)   # minus 4-neighbour sum
+_NEIGHBOURS64 = _NEIGHBOURS.astype(np.float64)
+
+
+class _Level:
+    """One grid level of the multigrid hierarchy: masked weighted Laplacian, matrix-free.
+
+    wx (h, w-1), wy (h-1, w): edge weights (float32); ``anchors`` (flat indices, weights): the
+    unit penalties that fix the constants; ``active``: pixels with unknowns. Every vector the
+    solver handles is 0 at inactive pixels, so their unit diagonal never needs applying.
+    ``unit_weights``: wx, wy are exactly the "both ends active" indicators (finest level).
     """
-    h, w = extra.shape
-    n = h * w
-    wxf = np.zeros((h, w))
-    wxf[:, :-1] = wx
-    wyf = np.zeros((h, w))
-    wyf[:-1, :] = wy
-    diag = extra.copy()
-    diag[:, :-1] += wx
-    diag[:, 1:] += wx
-    diag[:-1, :] += wy
-    diag[1:, :] += wy
-    wxf = wxf.ravel()
-    wyf = wyf.ravel()
-    data = np.zeros((5, n))
-    # dia convention: data[k, j] = A[j - offset_k, j]
-    data[0, :n - w] = -wyf[:n - w]          # offset -w: A[j + w, j] = edge (j, j + w)
-    data[1, :n - 1] = -wxf[:n - 1]          # offset -1: A[j + 1, j]
-    data[2] = diag.ravel()
-    data[3, 1:] = -wxf[:n - 1]              # offset +1: A[j - 1, j] = edge (j - 1, j)
-    data[4, w:] = -wyf[:n - w]              # offset +w
-    return sp.dia_matrix((data, [-w, -1, 0, 1, w]), shape=(n, n)), diag.ravel()
+
+    def __init__(self, active: np.ndarray, wx: np.ndarray, wy: np.ndarray,
+                 anchor_idx: np.ndarray, anchor_w: np.ndarray, omega: float,
+                 unit_weights: bool = False):
+        self.active, self.wx, self.wy = active, wx, wy
+        self.active_f = active.astype(np.float32)
+        self.unit_weights = unit_weights
+        self.anchor_idx, self.anchor_w = anchor_idx, anchor_w
+        self.shape = active.shape
+        diag = np.zeros(active.shape, np.float32)
+        diag[:, :-1] += wx
+        diag[:, 1:] += wx
+        diag[:-1, :] += wy
+        diag[1:, :] += wy
+        np.add.at(diag.ravel(), anchor_idx, anchor_w)
+        diag[~active] = 1.0
+        self.diag = diag
+        self.jacobi = (np.float32(omega) / diag) * active          # damped Jacobi, 0 outside
+        self.tx = np.empty(wx.shape, np.float32)                   # scratch edge buffers
+        self.ty = np.empty(wy.shape, np.float32)
+
+    def apply(self, z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """A z (float32) for z = 0 at inactive pixels: D^T W D z + anchor penalties.
+
+        With unit weights on all edges between active pixels (the finest level) this is
+        diag * z minus the 4-neighbour sum (a cv2 filter; inactive neighbours hold 0), masked;
+        with aggregated weights it is done by array slicing.
+        """
+        if self.unit_weights:
+            out = cv2.filter2D(z, -1, _NEIGHBOURS, dst=out, borderType=cv2.BORDER_CONSTANT)
+            out += self.diag * z               # the diagonal holds the anchor penalties
+            out *= self.active_f
+            return out
+        if out is None:
+            out = np.empty(self.shape, np.float32)
+        tx, ty = self.tx, self.ty
+        np.subtract(z[:, :-1], z[:, 1:], out=tx)
+        tx *= self.wx                          # w (z_i - z_j) on x edges
+        np.subtract(z[:-1, :], z[1:, :], out=ty)
+        ty *= self.wy
+        out[:, -1] = 0.0
+        out[:, :-1] = tx
+        out[:, 1:] -= tx
+        out[:-1, :] += ty
+        out[1:, :] -= ty
+        if self.anchor_idx.size:
+            out.ravel()[self.anchor_idx] += self.anchor_w * z.ravel()[self.anchor_idx]
+        return out
+
+    def residual64(self, b: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """b - A z in float64 (finest level only: unit weights, z = 0 at inactive pixels)."""
+        az = cv2.filter2D(z, -1, _NEIGHBOURS64, borderType=cv2.BORDER_CONSTANT)
+        az += self.diag * z
+        az *= self.active_f
+        return np.subtract(b, az, out=az)
+
+    def coarsen(self, omega: float) -> "_Level":
+        """Galerkin coarse level of 2x2 aggregates (piecewise-constant transfer; even shape)."""
+        h, w = self.shape
+        rows = self.active[0::2] | self.active[1::2]
+        active = rows[:, 0::2] | rows[:, 1::2]
+        wx = self.wx[0::2, 1::2] + self.wx[1::2, 1::2]      # fine edges between adjacent blocks
+        wy = self.wy[1::2, 0::2] + self.wy[1::2, 1::2]
+        ay, ax = np.divmod(self.anchor_idx, w)
+        return _Level(active, wx, wy, (ay // 2) * (w // 2) + ax // 2, self.anchor_w, omega)
+
+    def matrix(self) -> sp.csc_matrix:
+        """The level's matrix as a sparse float64 matrix (for the coarsest level); inactive: identity."""
+        h, w = self.shape
+        wx = np.zeros((h, w))
+        wx[:, :-1] = self.wx
+        wy = np.zeros((h, w))
+        wy[:-1, :] = self.wy
+        wx, wy = wx.ravel(), wy.ravel()
+        n = h * w
+        a = sp.diags([-wy[:n - w], -wx[:n - 1], self.diag.ravel().astype(np.float64), -wx[:n - 1], -wy[:n - w]],
+                     [-w, -1, 0, 1, w], shape=(n, n), format="csc")
+        return a
+
+
+def _restrict(r: np.ndarray) -> np.ndarray:
+    """Sum of 2x2 blocks (transpose of the piecewise-constant prolongation); even shape."""
+    rows = r[0::2] + r[1::2]
+    return rows[:, 0::2] + rows[:, 1::2]
+
+
+def _prolong(e: np.ndarray) -> np.ndarray:
+    """Piecewise-constant prolongation: every coarse value to its 2x2 block (nearest 2x upsampling)."""
+    return cv2.resize(e, (2 * e.shape[1], 2 * e.shape[0]), interpolation=cv2.INTER_NEAREST)
 
 
 class _Multigrid:
-    """Aggregation multigrid V-cycle on a grid (2x2 blocks, piecewise-constant transfer).
+    """Aggregation multigrid V-cycle on the (padded) bounding box, matrix-free, float32.
 
     With piecewise-constant prolongation the Galerkin coarse operator P^T A P is again a grid
     Laplacian whose edge weights count the fine edges between two blocks, plus the block sums of
-    the diagonal extras, so every level is assembled directly (no sparse products, no index
-    arrays). The coarse correction is over-relaxed by ``scale`` (the usual fix of unsmoothed
-    aggregation); symmetric damped-Jacobi smoothing keeps it a valid CG preconditioner.
+    the anchor penalties, so every level is assembled directly by slicing. The coarse correction
+    is over-relaxed by ``scale`` (the usual fix of unsmoothed aggregation); symmetric damped
+    Jacobi pre- and post-smoothing keep the V-cycle a valid (symmetric) CG preconditioner.
+    The coarsest level is solved with a dense inverse.
     """
 
-    def __init__(self, mask: np.ndarray, wx: np.ndarray, wy: np.ndarray, extra: np.ndarray,
-                 min_size: int = 600, omega: float = 0.8, scale: float = 1.6):
-        self.omega, self.scale = omega, scale
-        self.levels: list[tuple[sp.dia_matrix, np.ndarray, tuple[int, int], np.ndarray]] = []
-        while True:
-            h, w = extra.shape
-            a, diag = _grid_operator(wx, wy, extra)
-            if not self.levels:
-                self.fine = a
-            # the preconditioner runs in float32 (half the memory traffic; CG stays float64)
-            a = sp.dia_matrix((a.data.astype(np.float32), a.offsets), shape=a.shape)
-            self.levels.append((a, (1.0 / diag).astype(np.float32), (h, w), mask.ravel().astype(np.float32)))
-            if h * w <= min_size or min(h, w) < 4:
-                break
-            hp, wp = h + h % 2, w + w % 2
-            mp = np.zeros((hp, wp), bool)
-            mp[:h, :w] = mask
-            wxp = np.zeros((hp, wp - 1))
-            wxp[:h, :w - 1] = wx
-            wyp = np.zeros((hp - 1, wp))
-            wyp[:h - 1, :w] = wy
-            ep = np.zeros((hp, wp))
-            ep[:h, :w] = np.where(mask, extra, 0.0)   # only active pixels are prolonged into
-            mask = mp.reshape(hp // 2, 2, wp // 2, 2).any(axis=(1, 3))
-            wx = (wxp[0::2, 1::2] + wxp[1::2, 1::2])[:, :wp // 2 - 1]
-            wy = (wyp[1::2, 0::2] + wyp[1::2, 1::2])[:hp // 2 - 1, :]
-            extra = ep.reshape(hp // 2, 2, wp // 2, 2).sum(axis=(1, 3)) + (~mask)
-        self.coarse = spla.splu(self.levels[-1][0].astype(np.float64).tocsc())
+    def __init__(self, fine: _Level, n_levels: int, omega: float = 0.8, scale: float = 1.6):
+        self.scale = np.float32(scale)
+        self.levels = [fine]
+        for _ in range(n_levels - 1):
+            self.levels.append(self.levels[-1].coarsen(omega))
+        self.coarse = spla.splu(self.levels[-1].matrix())
+        # prolongation target masks, pre-scaled by the over-relaxation
+        self.prolong_w = [self.scale * lv.active for lv in self.levels[:-1]]
 
-    @staticmethod
-    def _restrict(r: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        h, w = shape
-        rr = np.zeros((h + h % 2, w + w % 2), r.dtype)
-        rr[:h, :w] = r.reshape(h, w)
-        return (rr[0::2, 0::2] + rr[1::2, 0::2] + rr[0::2, 1::2] + rr[1::2, 1::2]).ravel()
-
-    @staticmethod
-    def _prolong(e: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        h, w = shape
-        hc, wc = (h + 1) // 2, (w + 1) // 2
-        big = np.repeat(np.repeat(e.reshape(hc, wc), 2, axis=0), 2, axis=1)
-        return big[:h, :w].ravel()
-
-    def _cycle(self, level: int, r: np.ndarray) -> np.ndarray:
-        a, dinv, shape, active = self.levels[level]
-        if level == len(self.levels) - 1:
-            return self.coarse.solve(r.astype(np.float64)).astype(np.float32)
-        x = np.float32(self.omega) * dinv * r
-        rc = self._restrict((r - a @ x) * active, shape)
-        x += (self.scale * self._prolong(self._cycle(level + 1, rc), shape)) * active
-        x += np.float32(self.omega) * dinv * (r - a @ x)
+    def _cycle(self, k: int, r: np.ndarray) -> np.ndarray:
+        lv = self.levels[k]
+        if k == len(self.levels) - 1:
+            return self.coarse.solve(r.ravel().astype(np.float64)).astype(np.float32).reshape(lv.shape)
+        x = lv.jacobi * r
+        res = r - lv.apply(x)
+        ec = self._cycle(k + 1, _restrict(res))
+        fine = _prolong(ec)
+        fine *= self.prolong_w[k]
+        x += fine
+        res = r - lv.apply(x, out=res)
+        res *= lv.jacobi
+        x += res
         return x
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
-        return self._cycle(0, r.astype(np.float32)).astype(np.float64)
+        return self._cycle(0, r)
 
 
-def _pcg(a: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, precond, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
-    """Preconditioned conjugate gradients (symmetric preconditioner), relative residual stop."""
-    x = x0.copy()
-    r = b - a @ x
-    bnorm = np.linalg.norm(b) or 1.0
+def _pcg(apply, b: np.ndarray, precond, tol: float, maxiter: int) -> tuple[np.ndarray, int]:
+    """Preconditioned conjugate gradients from x = 0 (float32); stops at ||r|| <= tol.
+
+    The residual is tested before each preconditioner call, so none is wasted on the last step.
+    """
+    x = np.zeros_like(b)
+    if float(np.linalg.norm(b)) <= tol:
+        return x, 0
+    r = b.copy()
     z = precond(r)
     p = z.copy()
-    rz = r @ z
+    rz = float(np.vdot(r, z))
+    ap = np.empty_like(b)
     for it in range(1, maxiter + 1):
-        if np.linalg.norm(r) <= rtol * bnorm:
-            return x, it - 1
-        ap = a @ p
-        alpha = rz / (p @ ap)
+        apply(p, out=ap)
+        alpha = np.float32(rz / float(np.vdot(p, ap)))
         x += alpha * p
         r -= alpha * ap
+        if float(np.linalg.norm(r)) <= tol:
+            break
         z = precond(r)
-        rz_new = r @ z
-        p = z + (rz_new / rz) * p
+        rz_new = float(np.vdot(r, z))
+        p *= np.float32(rz_new / rz)
+        p += z
         rz = rz_new
-    return x, maxiter
+    return x, it
 
 
-def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int, int],
-                   x0: np.ndarray | None, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
-    # work on the bounding box of the mask; pixels outside the mask are decoupled unknowns
-    # (no edges, unit diagonal, zero right-hand side), so they stay 0 and cost one multiply
+def _n_levels(h: int, w: int, coarse_size: int) -> int:
+    """Number of levels so that the coarsest grid has at most ``coarse_size`` pixels."""
+    n = 1
+    while -(-h // 2 ** (n - 1)) * -(-w // 2 ** (n - 1)) > coarse_size and min(h, w) >= 2 ** (n + 1):
+        n += 1
+    return n
+
+
+def _anchors(mask: np.ndarray, start_yx: tuple[int, int]) -> tuple[list[tuple[int, int]], np.ndarray | None]:
+    """One anchor pixel per 4-connected component: the start pixel for its own, the first pixel
+    (row-major) for every other. Returns (anchors, labels or None when there is one component)."""
+    n, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    if n <= 2:
+        return [start_yx], None
+    own = labels[start_yx]
+    first = ndi.minimum_position(labels, labels, index=np.arange(1, n))
+    return [start_yx] + [tuple(int(v) for v in p) for lab, p in zip(range(1, n), first) if lab != own], labels
+
+
+def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: tuple[int, int],
+                   x0: np.ndarray | None, rtol: float, maxiter: int, n_levels: int
+                   ) -> tuple[np.ndarray, int]:
+    """Masked Poisson solve on a work frame whose sides are multiples of 2^(n_levels - 1).
+
+    gx, gy: float64, 0 outside ``mask``; x0: warm start (0 outside the mask) or None.
+    Mixed precision: the residual of the normal equations is formed in float64, the correction
+    is solved in float32 by multigrid PCG, until the float64 residual meets ``rtol``.
+    Returns (depth float64, 0 at every component's anchor, meaningless outside; iterations).
+    """
+    h, w = mask.shape
+    anchors, labels = _anchors(mask, start_yx)
+    wx, wy = _edge_weights(mask)
+    b = _divergence(*_edge_targets(gx, gy, wx, wy), mask.shape)
+    tol = rtol * (float(np.linalg.norm(b)) or 1.0)
+    anchor_idx = np.array([yy * w + xx for yy, xx in anchors], np.int64)
+    fine = _Level(mask, wx, wy, anchor_idx, np.ones(len(anchors), np.float32), 0.8,
+                  unit_weights=True)
+    mg = _Multigrid(fine, n_levels)
+    z = np.zeros((h, w)) if x0 is None else x0
+    iters = 0
+    for _ in range(4):      # refinement rounds; one is the rule, a second a float32 safeguard
+        r = fine.residual64(b, z)
+        if float(np.linalg.norm(r)) <= tol or iters >= maxiter:
+            break
+        e, it = _pcg(fine.apply, r.astype(np.float32), mg, tol, maxiter - iters)
+        iters += it
+        z += e
+    # exact zero at every component's anchor (CG leaves ~rtol there)
+    if labels is None:
+        z -= z[start_yx]
+    else:
+        offsets = np.zeros(int(labels.max()) + 1)
+        for yx in anchors:
+            offsets[labels[yx]] = z[yx]
+        z -= offsets[labels]
+    return z, iters
+
+
+def _work_frame(mask: np.ndarray, coarse_size: int = 1000
+                ) -> tuple[tuple[int, int], tuple[int, int], int]:
+    """Bounding box of ``mask`` padded for the multigrid: (origin y, x), (height, width), levels."""
     rows = np.flatnonzero(mask.any(1))
     cols = np.flatnonzero(mask.any(0))
-    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    m = mask[box]
-    sx, sy = start[0] - cols[0], start[1] - rows[0]
-    wx, wy, b = _edge_targets(gx[box], gy[box], m)
-    # one unit penalty per connected component fixes its constant (the start pixel for its own)
-    labels, n_comp = ndi.label(m)
-    extra = (~m).astype(np.float64)
-    extra[sy, sx] = 1.0
-    anchors_yx = [(sy, sx)]
-    if n_comp > 1:
-        start_label = labels[sy, sx]
-        first = ndi.minimum_position(labels, labels, index=np.arange(1, n_comp + 1))
-        for lab, pos in zip(range(1, n_comp + 1), first):
-            if lab != start_label:
-                extra[pos] = 1.0
-                anchors_yx.append(pos)
-    mg = _Multigrid(m, wx, wy, extra)
-    a = mg.fine
-    guess = np.zeros(m.size) if x0 is None else np.where(m, np.nan_to_num(x0[box]), 0.0).ravel()
-    z, iters = _pcg(a, b.ravel(), guess, mg, rtol, maxiter)
-    zf = z.reshape(m.shape)
-    # exact zero at every component's anchor (CG leaves ~rtol there)
-    offsets = np.zeros(n_comp + 1)
-    for yx in anchors_yx:
-        offsets[labels[yx]] = zf[yx]
-    zf = zf - offsets[labels]
-    depth = np.full(mask.shape, np.nan)
-    depth[box] = np.where(m, zf, np.nan)
-    return depth, iters
+    bh, bw = int(rows[-1] + 1 - rows[0]), int(cols[-1] + 1 - cols[0])
+    n_levels = _n_levels(bh, bw, coarse_size)
+    step = 2 ** (n_levels - 1)
+    return (int(rows[0]), int(cols[0])), (-(-bh // step) * step, -(-bw // step) * step), n_levels
+
+
+def _masked64(g: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """float64 copy of ``g`` inside ``mask``, 0 outside (the two-path sums and the residuals)."""
+    out = np.zeros(g.shape)
+    np.copyto(out, g, where=mask)
+    return out
+
+
+def _crop(a: np.ndarray, origin: tuple[int, int], shape: tuple[int, int], fill=0) -> np.ndarray:
+    """``a`` in the work frame (``shape`` at ``origin``), ``fill`` beyond the image."""
+    out = np.full(shape, fill, a.dtype)
+    y0, x0 = origin
+    part = a[y0:y0 + shape[0], x0:x0 + shape[1]]
+    out[:part.shape[0], :part.shape[1]] = part
+    return out
 
 
 def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method = "least_squares",
@@ -338,21 +456,38 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     """
     if method not in ("two_path", "least_squares"):
         raise ValueError(f"unknown integration method {method!r}")
-    gx, gy, mask = _clean(np.asarray(gx), np.asarray(gy), mask)
-    if start is None:
-        start = find_start_point(gx, gy, mask)
+    mask = np.asarray(mask, bool)
+    if not mask.any():
+        raise ValueError("empty mask: nothing to integrate")
+    # everything runs in the work frame: the mask's bounding box, padded for the multigrid
+    origin, shape, n_levels = _work_frame(mask)
+    gxw = _crop(np.asarray(gx), origin, shape)
+    gyw = _crop(np.asarray(gy), origin, shape)
+    m = _crop(mask, origin, shape, False) & np.isfinite(gxw) & np.isfinite(gyw)
+    if start is None:   # same point as on the full frame: nothing outside the box is in the mask
+        sx, sy = find_start_point(gxw, gyw, m)
+        start = (sx + origin[1], sy + origin[0])
     start = (int(start[0]), int(start[1]))
-    if not mask[start[1], start[0]]:
+    sy, sx = start[1] - origin[0], start[0] - origin[1]
+    if not (0 <= sy < shape[0] and 0 <= sx < shape[1] and m[sy, sx]):
         raise ValueError(f"start point {start} is outside the mask")
-    depth2, reached = _two_path(gx, gy, mask, start)
-    unreached = int((mask & ~reached).sum())
+    gxw, gyw = _masked64(gxw, m), _masked64(gyw, m)
+    start_yx = (sy, sx)
+    depth2, reached = _two_path(gxw, gyw, m, (start_yx[1], start_yx[0]))
+    unreached = int(np.count_nonzero(m & ~reached))
+    iters = 0
     if method == "two_path":
         if unreached:
-            ls, _ = _least_squares(gx, gy, mask, start, depth2, rtol, maxiter)
-            fill = mask & ~reached
+            ls, _ = _least_squares(gxw, gyw, m, start_yx, np.where(reached, depth2, 0.0),
+                                   rtol, maxiter, n_levels)
+            fill = m & ~reached
             depth2[fill] = ls[fill]
-        depth2[~mask] = np.nan
-        return Integration(depth2.astype(np.float32), start, "two_path", 0, unreached)
-    guess = np.where(reached, depth2, 0.0)
-    depth, iters = _least_squares(gx, gy, mask, start, guess, rtol, maxiter)
-    return Integration(depth.astype(np.float32), start, "least_squares", iters, unreached)
+        z = depth2
+    else:
+        z, iters = _least_squares(gxw, gyw, m, start_yx, np.where(reached, depth2, 0.0),
+                                  rtol, maxiter, n_levels)
+    depth = np.full(mask.shape, np.nan, np.float32)
+    y0, x0 = origin
+    view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
+    view[...] = np.where(m, z, np.nan)[:view.shape[0], :view.shape[1]]
+    return Integration(depth, start, method, iters, unreached)
