@@ -210,9 +210,16 @@ class ClientApp:
         return tuple(m for m in COMPUTE_ORDER if m != "nonparametric" or self.nonparametric.value)
 
     def _run(self, gen: int, source: Source) -> None:
-        """Run the pipeline for ``source`` with the current controls (on a worker thread)."""
-        if not self.session.is_current(gen):
-            return
+        """Run the pipeline for ``source`` with the current controls (on a worker thread).
+
+        Runs of one tab are serialised: a run waiting for the previous one is dropped if an even
+        newer run was requested meanwhile, so a burst of changes costs at most two runs.
+        """
+        with self.session.run_lock:
+            if self.session.is_current(gen):
+                self._run_locked(gen, source)
+
+    def _run_locked(self, gen: int, source: Source) -> None:
         config = self.controls.config()
         previous = self.session.result
         self.progress.animated = True

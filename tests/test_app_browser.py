@@ -21,7 +21,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
          "--disable-component-update", "--disable-sync", "--no-first-run"]
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"
-UPLOAD_LIMIT = 2 * 2**20  # small limit so the oversize test sends little
+UPLOAD_LIMIT = 2**20  # small limit so the oversize test sends little
 RUN_TIMEOUT_S = 150.0
 
 pytestmark = [
@@ -114,11 +114,10 @@ def _differ(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _close_notifications(page) -> None:
-    for button in page.locator(".mantine-Notification-closeButton, .mantine-Notifications-root button").all():
-        try:
-            button.click(timeout=1000)
-        except Exception:  # noqa: BLE001 - already gone
-            pass
+    """Close every notification (the software-WebGL warning sits over the 3D view)."""
+    page.evaluate("() => document.querySelectorAll('.mantine-Notification-closeButton')"
+                  ".forEach(b => b.click())")
+    page.wait_for_timeout(600)  # the close animation
 
 
 def _canvas_shot(page, path: Path) -> np.ndarray:
@@ -138,6 +137,7 @@ def _session_of(app_server, index: int = -1):
 
 
 def test_page_loads_with_controls(page, app_server):
+    _close_notifications(page)
     page.screenshot(path=str(ARTIFACTS / "app-loaded.png"))
     for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Target period (px)",
                   "Central disk frac.", "Integration", "Non-param. iters", "Mesh colour"):
@@ -201,7 +201,7 @@ def test_invalid_upload_shows_error(page, app_server, tmp_path):
                            " && document.querySelector('[data-role=\"error\"]').innerText.includes('limit')",
                            timeout=30000)
     page.screenshot(path=str(ARTIFACTS / "app-invalid-upload.png"))
-    assert "above the 2 MB limit" in _status(page)
+    assert "above the 1 MB limit" in _status(page)
     assert session.source.sample.label == label and session.result is result
     assert _differ(before, _panel_pixels(page, "unwarp-ellipsoidal")) == 0.0
 
