@@ -28,32 +28,19 @@ def _optional(module: str) -> Any | None:
         return None
 
 
-def pipeline_available() -> bool:
-    """True when ``finger3d.reconstruct``, every stage module it calls and the weights exist."""
+def pipeline_note() -> str | None:
+    """A warning line for the page when the shipped network weights are missing (else None)."""
     from finger3d.pipeline import weights_path
 
-    return weights_path(PipelineConfig().network).is_file()
-
-
-def pipeline_note() -> str | None:
-    """A line for the page when the app cannot run the full pipeline (else None)."""
-    if pipeline_available():
-        return None
-    from .standin import PRIOR_NOTE
-
-    return PRIOR_NOTE
+    path = weights_path(PipelineConfig().network)
+    return None if path.is_file() else f"network weights missing ({path}): runs will fail"
 
 
 def reconstruct(image: np.ndarray, config: PipelineConfig, name: str | None = None):
-    """``finger3d.reconstruct(image, config)``; the ellipse-prior fallback while weights are missing."""
-    if pipeline_available():
-        from finger3d.pipeline import reconstruct as run
+    """``finger3d.reconstruct(image, config)``, with ``name`` recorded as the result's source."""
+    from finger3d.pipeline import reconstruct as run
 
-        rec = run(image, config)
-    else:
-        from .standin import prior_reconstruct
-
-        rec = prior_reconstruct(image, config, name)
+    rec = run(image, config)
     if name is not None:
         rec.source = name
     return rec
@@ -61,11 +48,7 @@ def reconstruct(image: np.ndarray, config: PipelineConfig, name: str | None = No
 
 def rerun(previous, config: PipelineConfig):
     """``previous.rerun(config)``: re-runs only the stages downstream of the first change."""
-    from finger3d.pipeline import first_changed_stage
-
-    if pipeline_available() or first_changed_stage(previous.config, config) in (None, "integration", "unwarp"):
-        return previous.rerun(config)
-    return reconstruct(previous.input_image, config, previous.source)
+    return previous.rerun(config)
 
 
 def yaw_of(rec) -> float | None:

@@ -159,7 +159,7 @@ def test_yaw_slider_changes_unwarps(page, app_server):
     page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-before.png"))
     slider = page.locator('[role=slider][aria-valuemin="-60"]')
     slider.focus()
-    for _ in range(12):
+    for _ in range(6):
         slider.press("ArrowRight")
     _wait_done(page, previous=status)
     page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-after.png"))
