@@ -60,23 +60,26 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
     cfg = config or UnwarpConfig()
     t0 = time.perf_counter()
     gradient = np.asarray(gradient, np.float32)
-    mask = np.asarray(mask, bool) & np.isfinite(gradient).all(0)
-    if cfg.max_slope is not None:  # the silhouette of an ellipse has infinite slope: cap the
-        lim = np.float32(cfg.max_slope * PIXEL_MM)   # arc length one pixel can stand for
-        gradient = np.clip(gradient, -lim, lim)
+    mask = np.asarray(mask, bool) & np.isfinite(gradient[0]) & np.isfinite(gradient[1])
     if not mask.any():
         raise ValueError("empty mask: nothing to unwarp")
+    # the silhouette of an ellipse has infinite slope: cap the arc length one pixel can stand
+    # for. The arc-length methods cap |g| inside their step; the others get a clipped copy.
+    lim = None if cfg.max_slope is None else float(np.float32(cfg.max_slope * PIXEL_MM))
+    if lim is not None and method not in ("raw", "ellipsoidal", "cylindrical"):
+        gradient = np.clip(gradient, -np.float32(lim), np.float32(lim))
     if start is None and method != "raw":
         from ..surface.integrate import find_start_point
 
-        start = find_start_point(gradient[0], gradient[1], mask)
+        g = gradient if lim is None else np.clip(gradient, -np.float32(lim), np.float32(lim))
+        start = find_start_point(g[0], g[1], mask)
     energy = energy0 = roll = None
     if method == "raw":
         u_mm, v_mm = forward_raw(mask)
     elif method == "ellipsoidal":
-        u_mm, v_mm = forward_ellipsoidal(gradient, mask, start)
+        u_mm, v_mm = forward_ellipsoidal(gradient, mask, start, lim)
     elif method == "cylindrical":
-        u_mm, v_mm = forward_cylindrical(gradient, mask, start)
+        u_mm, v_mm = forward_cylindrical(gradient, mask, start, lim)
     else:
         if depth is None:
             depth = _depth_from_gradient(gradient, mask, start)
@@ -99,9 +102,11 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
     u_px, v_px, shape = place_in_print(u_mm, v_mm, mask, cfg.output_margin_px)
     map_x, map_y = invert_separable(u_px, v_px, shape,
                                     monotone=method in ("raw", "ellipsoidal", "cylindrical"))
-    img, pmask = render(np.nan_to_num(np.asarray(image, np.float32), nan=1.0), mask, map_x, map_y,
-                        cfg.background)
-    u = np.where(mask, u_px, np.nan).astype(np.float32)
-    v = np.where(mask, v_px, np.nan).astype(np.float32)
+    image = np.asarray(image, np.float32)
+    if not np.isfinite(image).all():
+        image = np.nan_to_num(image, nan=1.0)
+    img, pmask = render(image, mask, map_x, map_y, cfg.background)
+    u = np.where(mask, u_px, np.float32(np.nan)).astype(np.float32, copy=False)
+    v = np.where(mask, v_px, np.float32(np.nan)).astype(np.float32, copy=False)
     return UnwarpResult(img, pmask, u, v, map_x, map_y, method, time.perf_counter() - t0,
                         energy, energy0, roll)

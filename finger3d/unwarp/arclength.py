@@ -16,25 +16,33 @@ from ..units import PIXEL_MM
 from .maps import cumulative_arc, flat_grid_mm
 
 
-def _zeroed(g: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def arc_step(g: np.ndarray, mask: np.ndarray, max_grad: float | None = None) -> np.ndarray:
+    """Arc length per unit pixel step, sqrt(PIXEL_MM^2 + g^2) (mm per px, float32).
+
+    g is taken as 0 outside ``mask`` (flat) and its magnitude is capped at ``max_grad``
+    (mm per px) when given, which equals clipping g first.
+    """
     g = np.asarray(g, np.float32)
-    return np.where(mask, g, np.float32(0.0))
+    sq = np.zeros(g.shape, np.float32)
+    np.multiply(g, g, out=sq, where=mask)
+    if max_grad is not None:
+        np.minimum(sq, np.float32(max_grad) ** 2, out=sq)
+    sq += np.float32(PIXEL_MM ** 2)
+    return np.sqrt(sq, out=sq)
 
 
-def arc_u(gx: np.ndarray, mask: np.ndarray, start: tuple[int, int]) -> np.ndarray:
-    """Dense horizontal arc-length coordinate (mm) along each row from column c_x."""
+def arc_u(gx: np.ndarray, mask: np.ndarray, start: tuple[int, int],
+          max_grad: float | None = None) -> np.ndarray:
+    """Dense horizontal arc-length coordinate (mm) along each row, c_x * PIXEL_MM at column c_x."""
     cx, _ = start
-    g = _zeroed(gx, mask)
-    step = np.sqrt(np.float32(PIXEL_MM ** 2) + g * g)
-    return cumulative_arc(step, cx, axis=1) + np.float32(cx * PIXEL_MM)
+    return cumulative_arc(arc_step(gx, mask, max_grad), cx, axis=1, origin=cx * PIXEL_MM)
 
 
-def arc_v(gy: np.ndarray, mask: np.ndarray, start: tuple[int, int]) -> np.ndarray:
-    """Dense vertical arc-length coordinate (mm) along each column from row c_y."""
+def arc_v(gy: np.ndarray, mask: np.ndarray, start: tuple[int, int],
+          max_grad: float | None = None) -> np.ndarray:
+    """Dense vertical arc-length coordinate (mm) along each column, c_y * PIXEL_MM at row c_y."""
     _, cy = start
-    g = _zeroed(gy, mask)
-    step = np.sqrt(np.float32(PIXEL_MM ** 2) + g * g)
-    return cumulative_arc(step, cy, axis=0) + np.float32(cy * PIXEL_MM)
+    return cumulative_arc(arc_step(gy, mask, max_grad), cy, axis=0, origin=cy * PIXEL_MM)
 
 
 def forward_raw(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,14 +50,14 @@ def forward_raw(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return flat_grid_mm(mask.shape)
 
 
-def forward_ellipsoidal(gradient: np.ndarray, mask: np.ndarray, start: tuple[int, int]
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Algorithm 3: arc length along rows (u) and along columns (v), mm."""
-    return arc_u(gradient[0], mask, start), arc_v(gradient[1], mask, start)
+def forward_ellipsoidal(gradient: np.ndarray, mask: np.ndarray, start: tuple[int, int],
+                        max_grad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Algorithm 3: arc length along rows (u) and along columns (v), mm (|g| capped at max_grad)."""
+    return arc_u(gradient[0], mask, start, max_grad), arc_v(gradient[1], mask, start, max_grad)
 
 
-def forward_cylindrical(gradient: np.ndarray, mask: np.ndarray, start: tuple[int, int]
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def forward_cylindrical(gradient: np.ndarray, mask: np.ndarray, start: tuple[int, int],
+                        max_grad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal arc length only (rolling a cylinder): u as Algorithm 3, v = y (mm)."""
     _, y = flat_grid_mm(mask.shape)
-    return arc_u(gradient[0], mask, start), y
+    return arc_u(gradient[0], mask, start, max_grad), y

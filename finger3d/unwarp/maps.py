@@ -14,6 +14,8 @@ mask.
 """
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -22,22 +24,25 @@ from ..units import PIXEL_MM, PRINT_PIXEL_MM
 _EPS = 1e-6  # strictness added to monotone maps (mm per px)
 
 
-def cumulative_arc(step_mm: np.ndarray, ref: np.ndarray | int, axis: int) -> np.ndarray:
-    """Trapezoid cumulative sum of per-pixel arc-length densities along ``axis``, 0 at ``ref``.
+def cumulative_arc(step_mm: np.ndarray, ref: np.ndarray | int, axis: int,
+                   origin: float = 0.0) -> np.ndarray:
+    """Trapezoid cumulative sum of per-pixel arc-length densities along ``axis``, ``origin`` at ``ref``.
 
     step_mm: (H, W) arc length per unit pixel step (mm per px), e.g. sqrt(PIXEL_MM^2 + g^2).
     ref: reference index along ``axis`` (scalar, or one per line of the other axis).
-    Returns the signed arc length in mm from the reference pixel (negative before it).
+    Returns the signed arc length in mm from the reference pixel (negative before it), plus
+    ``origin``. The trapezoid sum sum_{k=1..i} (s_k + s_{k-1}) / 2 is cumsum(s)_i - s_i / 2 - s_0 / 2,
+    so one cumulative sum does it (the s_0 term cancels against the reference).
     """
-    s = np.moveaxis(step_mm, axis, -1)
-    cum = np.zeros_like(s)
-    np.cumsum(0.5 * (s[..., 1:] + s[..., :-1]), axis=-1, out=cum[..., 1:])
+    cum = np.cumsum(step_mm, axis=axis)
+    cum -= 0.5 * step_mm
     ref = np.asarray(ref)
     if ref.ndim:
-        base = np.take_along_axis(cum, ref.reshape(-1, 1), axis=-1)
+        base = np.take_along_axis(cum, np.expand_dims(ref, axis), axis=axis)
     else:
-        base = cum[..., int(ref)][..., None]
-    return np.moveaxis(cum - base, -1, axis)
+        base = cum[:, int(ref)][:, None] if axis == 1 else cum[int(ref)][None, :]
+    cum -= base - np.asarray(origin, cum.dtype)
+    return cum
 
 
 def make_monotone(a: np.ndarray, axis: int) -> np.ndarray:
@@ -63,19 +68,31 @@ def place_in_print(u_mm: np.ndarray, v_mm: np.ndarray, mask: np.ndarray, margin_
     return u, v, shape
 
 
-def _interp_lines(xp: np.ndarray, fp: np.ndarray, q: np.ndarray) -> np.ndarray:
+@functools.lru_cache(maxsize=8)
+def _line_positions(n_lines: int, n: int) -> np.ndarray:
+    """0, 1, ..., n-1 repeated for ``n_lines`` lines, flat float64 (read-only, cached)."""
+    a = np.tile(np.arange(n, dtype=np.float64), n_lines)
+    a.flags.writeable = False
+    return a
+
+
+def _interp_lines(xp: np.ndarray, fp: np.ndarray | None, q: np.ndarray) -> np.ndarray:
     """Row-wise ``np.interp``: for each row r, interpolate fp[r] at q[r] given increasing xp[r].
 
-    Vectorised by offsetting each row so the concatenation is increasing. Queries outside a
-    row's range are clamped to its end values.
+    ``fp=None`` means the index along the row (0, 1, ..., n-1), i.e. the fractional position
+    of q in xp. Vectorised by offsetting each row so the concatenation is increasing. Queries
+    outside a row's range are clamped to its end values.
     """
-    n_rows = xp.shape[0]
-    lo = xp[:, :1]
-    hi = xp[:, -1:]
+    n_rows, n = xp.shape
+    lo = xp[:, :1].astype(np.float64)
+    hi = xp[:, -1:].astype(np.float64)
     span = float(np.max(hi - lo)) + 1.0
     off = np.arange(n_rows, dtype=np.float64)[:, None] * (2.0 * span) - lo
-    qc = np.clip(q, lo, hi) + off
-    return np.interp(qc.ravel(), (xp + off).ravel(), fp.ravel()).reshape(q.shape)
+    qc = np.clip(q, lo, hi)
+    qc += off
+    xo = np.add(xp, off, dtype=np.float64)
+    f = _line_positions(n_rows, n) if fp is None else np.ravel(fp)
+    return np.interp(qc.ravel(), xo.ravel(), f).reshape(q.shape)
 
 
 def _lerp_rows(values: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -114,18 +131,17 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     hp, wp = print_shape
     hc, wc = -(-hp // step), -(-wp // step)
     centre = 0.5 * (step - 1)
-    u = np.asarray(u_px, np.float64)
-    if not monotone:
-        u = make_monotone(u, axis=1)
-    q = np.broadcast_to(np.arange(wc, dtype=np.float64) * step + centre, (h, wc))
-    x_src = np.broadcast_to(np.arange(w, dtype=np.float64), (h, w))
-    x1 = _interp_lines(u, x_src, q).astype(np.float32)     # (h, wc) source x of print column U
+    # a monotone u is used as it is (float32 is strict enough at >= ~1 print px per px);
+    # forcing strictness needs float64 (the ramp of _EPS per px)
+    u = u_px if monotone else make_monotone(np.asarray(u_px, np.float64), axis=1)
+    q = np.arange(wc, dtype=np.float64) * step + centre
+    x1 = _interp_lines(u, None, np.broadcast_to(q, (h, wc))).astype(np.float32)   # (h, wc)
     rows = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, wc))
-    v1 = _sample(v_px, x1, rows).astype(np.float64)         # (h, wc) print v there
-    v1 = make_monotone(v1, axis=0).T                        # (wc, h), increasing along axis 1
-    qv = np.broadcast_to(np.arange(hc, dtype=np.float64) * step + centre, (wc, hc))
-    y_src = np.broadcast_to(np.arange(h, dtype=np.float64), (wc, h))
-    map_y = np.ascontiguousarray(_interp_lines(v1, y_src, qv).T, np.float32)   # (hc, wc)
+    v1 = _sample(v_px, x1, rows)                              # (h, wc) print v there
+    v1 = make_monotone(v1.astype(np.float64), axis=0).T       # (wc, h), increasing along axis 1
+    qv = np.arange(hc, dtype=np.float64) * step + centre
+    map_y = np.ascontiguousarray(_interp_lines(v1, None, np.broadcast_to(qv, (wc, hc))).T,
+                                 np.float32)                   # (hc, wc)
     cols = np.broadcast_to(np.arange(wc, dtype=np.float32), (hc, wc))
     map_x = _sample(x1, cols, map_y)                         # X1 at (row y, column U)
     if step > 1:
@@ -142,7 +158,7 @@ def render(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.nda
                     borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
     m = cv2.remap(mask.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR,
                   borderMode=cv2.BORDER_CONSTANT, borderValue=0.0) > 0.5
-    img = np.where(m, img, np.float32(background)).astype(np.float32)
+    np.copyto(img, np.float32(background), where=~m)
     return img, m
 
 
