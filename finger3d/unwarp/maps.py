@@ -116,11 +116,12 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
                      step: int = 2, monotone: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Backward maps (map_x, map_y), float32 print-sized, for dense forward maps in print px.
 
-    Requires u increasing along rows and v increasing along columns (forced with
-    :func:`make_monotone` unless ``monotone`` says u already is; folds, i.e. occluded parts,
-    collapse). Pass 1 inverts u along each source row at the print columns U, giving
+    Requires u increasing along rows and v increasing along columns (forced with a running
+    maximum unless ``monotone`` says u already is; folds, i.e. occluded parts, collapse).
+    Pass 1 inverts u along each source row at the print columns U, giving
     x = X1(y, U) and the v there, V1(y, U); pass 2 inverts V1 along y for each print column U
-    at the print rows V, giving y, then x = X1(y, U).
+    at the print rows V, giving y, then x = X1(y, U). A tie (a collapsed fold) in a line is
+    harmless to the 1D interpolation: no query falls strictly inside it.
     The inversion runs on every ``step``-th print pixel (centred samples) and the maps are then
     upsampled bilinearly: the backward map is smooth even where the forward map is steep (at the
     silhouette arc length grows like arcsin, its inverse like sin), so this costs ~no accuracy.
@@ -131,14 +132,13 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     hp, wp = print_shape
     hc, wc = -(-hp // step), -(-wp // step)
     centre = 0.5 * (step - 1)
-    # a monotone u is used as it is (float32 is strict enough at >= ~1 print px per px);
-    # forcing strictness needs float64 (the ramp of _EPS per px)
-    u = u_px if monotone else make_monotone(np.asarray(u_px, np.float64), axis=1)
+    # the inversion needs non-decreasing lines only (a fold collapses to a tie)
+    u = u_px if monotone else np.maximum.accumulate(np.asarray(u_px, np.float32), axis=1)
     q = np.arange(wc, dtype=np.float64) * step + centre
     x1 = _interp_lines(u, None, np.broadcast_to(q, (h, wc))).astype(np.float32)   # (h, wc)
     rows = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, wc))
     v1 = _sample(v_px, x1, rows)                              # (h, wc) print v there
-    v1 = make_monotone(v1.astype(np.float64), axis=0).T       # (wc, h), increasing along axis 1
+    v1 = np.maximum.accumulate(np.ascontiguousarray(v1.T), axis=1)   # (wc, h), non-decreasing
     qv = np.arange(hc, dtype=np.float64) * step + centre
     map_y = np.ascontiguousarray(_interp_lines(v1, None, np.broadcast_to(qv, (wc, hc))).T,
                                  np.float32)                   # (hc, wc)
