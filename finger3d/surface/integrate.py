@@ -26,9 +26,8 @@ from typing import Literal
 
 import cv2
 import numpy as np
+import scipy.linalg
 import scipy.ndimage as ndi
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 Method = Literal["two_path", "least_squares"]
 
@@ -104,7 +103,8 @@ def _run_bounds(mask: np.ndarray, ref: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _two_path(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Algorithm 2 on the full grid; returns (depth with NaN where unreached, reached mask).
+    """Algorithm 2 on the full grid; returns (depth, reached mask); depth is meaningless where
+    not reached.
 
     Path 1 runs along row c_y to column x, then along column x; path 2 along column c_x to row
     y, then along row y. A path is usable where its two straight segments stay inside the mask
@@ -139,9 +139,7 @@ def _two_path(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start: tuple[int
     if only2.any():
         depth[only2] = (cum_x + col2[:, None])[only2]
     depth -= depth[cy, cx]             # exactly 0 at the start (the sums leave ~1e-16)
-    reached = ok1 | ok2
-    depth[~reached] = np.nan
-    return depth, reached
+    return depth, ok1 | ok2
 
 
 # ----------------------------------------------------------------------------- least squares
@@ -252,18 +250,22 @@ class _Level:
         ay, ax = np.divmod(self.anchor_idx, w)
         return _Level(active, wx, wy, (ay // 2) * (w // 2) + ax // 2, self.anchor_w, omega)
 
-    def matrix(self) -> sp.csc_matrix:
-        """The level's matrix as a sparse float64 matrix (for the coarsest level); inactive: identity."""
+    def banded_cholesky(self) -> np.ndarray:
+        """Cholesky factor (scipy upper banded form, bandwidth = width) of the level's matrix.
+
+        For the coarsest level: the matrix is symmetric positive definite (every connected
+        component holds an anchor; inactive pixels are identity rows) and its bandwidth is the
+        grid width, so the banded factorisation costs O(n w^2) (a few thousand flops per row).
+        """
         h, w = self.shape
+        n = h * w
+        ab = np.zeros((w + 1, n))
+        ab[w] = self.diag.ravel()
         wx = np.zeros((h, w))
         wx[:, :-1] = self.wx
-        wy = np.zeros((h, w))
-        wy[:-1, :] = self.wy
-        wx, wy = wx.ravel(), wy.ravel()
-        n = h * w
-        a = sp.diags([-wy[:n - w], -wx[:n - 1], self.diag.ravel().astype(np.float64), -wx[:n - 1], -wy[:n - w]],
-                     [-w, -1, 0, 1, w], shape=(n, n), format="csc")
-        return a
+        ab[w - 1, 1:] = -wx.ravel()[:n - 1]          # a[j - 1, j]: x edge (j - 1, j)
+        ab[0, w:] = -self.wy.ravel()                  # a[j - w, j]: y edge (j - w, j)
+        return scipy.linalg.cholesky_banded(ab, lower=False)
 
 
 def _restrict(r: np.ndarray) -> np.ndarray:
@@ -285,7 +287,7 @@ class _Multigrid:
     the anchor penalties, so every level is assembled directly by slicing. The coarse correction
     is over-relaxed by ``scale`` (the usual fix of unsmoothed aggregation); symmetric damped
     Jacobi pre- and post-smoothing keep the V-cycle a valid (symmetric) CG preconditioner.
-    The coarsest level is solved with a dense inverse.
+    The coarsest level is solved by a banded Cholesky factorisation.
     """
 
     def __init__(self, fine: _Level, n_levels: int, omega: float = 0.8, scale: float = 1.6):
@@ -293,14 +295,15 @@ class _Multigrid:
         self.levels = [fine]
         for _ in range(n_levels - 1):
             self.levels.append(self.levels[-1].coarsen(omega))
-        self.coarse = spla.splu(self.levels[-1].matrix())
+        self.coarse = self.levels[-1].banded_cholesky()
         # prolongation target masks, pre-scaled by the over-relaxation
         self.prolong_w = [self.scale * lv.active for lv in self.levels[:-1]]
 
     def _cycle(self, k: int, r: np.ndarray) -> np.ndarray:
         lv = self.levels[k]
         if k == len(self.levels) - 1:
-            return self.coarse.solve(r.ravel().astype(np.float64)).astype(np.float32).reshape(lv.shape)
+            e = scipy.linalg.cho_solve_banded((self.coarse, False), r.ravel().astype(np.float64))
+            return e.astype(np.float32).reshape(lv.shape)
         x = lv.jacobi * r
         res = r - lv.apply(x)
         ec = self._cycle(k + 1, _restrict(res))
