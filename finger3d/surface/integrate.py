@@ -250,22 +250,35 @@ class _Level:
         ay, ax = np.divmod(self.anchor_idx, w)
         return _Level(active, wx, wy, (ay // 2) * (w // 2) + ax // 2, self.anchor_w, omega)
 
-    def banded_cholesky(self) -> np.ndarray:
-        """Cholesky factor (scipy upper banded form, bandwidth = width) of the level's matrix.
+    def banded_cholesky(self) -> tuple[np.ndarray, bool]:
+        """Cholesky factor (scipy upper banded form) of the level's matrix, for the coarsest level.
 
-        For the coarsest level: the matrix is symmetric positive definite (every connected
-        component holds an anchor; inactive pixels are identity rows) and its bandwidth is the
-        grid width, so the banded factorisation costs O(n w^2) (a few thousand flops per row).
+        The matrix is symmetric positive definite (every connected component holds an anchor;
+        inactive pixels are identity rows). Pixels are numbered along the longer side, so the
+        bandwidth is the shorter side s and the factorisation costs O(n s^2).
+        Returns (factor, transposed numbering).
         """
-        h, w = self.shape
+        transposed = self.shape[1] > self.shape[0]
+        diag, wx, wy = self.diag, self.wx, self.wy
+        if transposed:                                # number the pixels column by column
+            diag, wx, wy = diag.T, wy.T, wx.T
+        h, w = diag.shape
         n = h * w
         ab = np.zeros((w + 1, n))
-        ab[w] = self.diag.ravel()
-        wx = np.zeros((h, w))
-        wx[:, :-1] = self.wx
-        ab[w - 1, 1:] = -wx.ravel()[:n - 1]          # a[j - 1, j]: x edge (j - 1, j)
-        ab[0, w:] = -self.wy.ravel()                  # a[j - w, j]: y edge (j - w, j)
-        return scipy.linalg.cholesky_banded(ab, lower=False)
+        ab[w] = diag.ravel()
+        wxf = np.zeros((h, w))
+        wxf[:, :-1] = wx
+        ab[w - 1, 1:] = -wxf.ravel()[:n - 1]          # a[j - 1, j]: edge (j - 1, j) along a row
+        ab[0, w:] = -wy.ravel()                       # a[j - w, j]: edge (j - w, j) across rows
+        return scipy.linalg.cholesky_banded(ab, lower=False), transposed
+
+    def coarse_solve(self, factor: tuple[np.ndarray, bool], r: np.ndarray) -> np.ndarray:
+        """A^-1 r with the factor of :meth:`banded_cholesky` (float32 in and out)."""
+        cb, transposed = factor
+        rr = r.T if transposed else r
+        e = scipy.linalg.cho_solve_banded((cb, False), rr.ravel().astype(np.float64))
+        e = e.astype(np.float32).reshape(rr.shape)
+        return e.T if transposed else e
 
 
 def _restrict(r: np.ndarray) -> np.ndarray:
@@ -302,8 +315,7 @@ class _Multigrid:
     def _cycle(self, k: int, r: np.ndarray) -> np.ndarray:
         lv = self.levels[k]
         if k == len(self.levels) - 1:
-            e = scipy.linalg.cho_solve_banded((self.coarse, False), r.ravel().astype(np.float64))
-            return e.astype(np.float32).reshape(lv.shape)
+            return lv.coarse_solve(self.coarse, r)
         x = lv.jacobi * r
         res = r - lv.apply(x)
         ec = self._cycle(k + 1, _restrict(res))

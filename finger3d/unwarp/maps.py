@@ -163,8 +163,9 @@ def render(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.nda
 
 
 def flat_grid_mm(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y) of every source pixel in mm (no unwarping): the 'raw' forward map."""
+    """(x, y) of every source pixel in mm (no unwarping): the 'raw' forward map (float32, like
+    the arc-length maps)."""
     h, w = shape
-    x = np.broadcast_to(np.arange(w, dtype=np.float64) * PIXEL_MM, (h, w))
-    y = np.broadcast_to(np.arange(h, dtype=np.float64)[:, None] * PIXEL_MM, (h, w))
+    x = np.broadcast_to(np.arange(w, dtype=np.float32) * np.float32(PIXEL_MM), (h, w))
+    y = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None] * np.float32(PIXEL_MM), (h, w))
     return x.copy(), y.copy()
