@@ -39,6 +39,7 @@ def save_weights(model, path: str | Path, meta: dict[str, Any] | None = None) ->
     os.close(fd)
     try:
         torch.save(payload, tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
