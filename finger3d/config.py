@@ -63,7 +63,8 @@ class NetworkConfig:
     """Paper section 3.2: the gradient-estimation network used at inference."""
 
     weights: Path | None = None                  # None = the shipped weights in assets/weights/
-    threads: int = 2
+    threads: int = 1                             # torch threads; on a busy 2-core machine 2
+                                                 # threads ran 8x slower than 1 (OMP spin-wait)
     variant: Literal["ours", "plain", "parallel"] = "ours"
 
 

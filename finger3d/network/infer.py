@@ -95,7 +95,7 @@ class GradientEstimator:
     >>> out.gradient.shape                   # (2, H, W), mm per preprocessed px
     """
 
-    def __init__(self, weights_path: str | Path | None = None, threads: int = 2, model=None):
+    def __init__(self, weights_path: str | Path | None = None, threads: int = 1, model=None):
         import torch
 
         from .weights import load_weights
