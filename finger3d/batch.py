@@ -172,6 +172,24 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
     return result
 
 
+def warm_up(config: PipelineConfig, options: ExportOptions) -> None:
+    """Load what every image needs once per worker (network weights, NBIS extractors), so that
+    the first image is not charged for it and throughput is measured at steady state."""
+    limit_threads()
+    from .pipeline import get_estimator
+
+    get_estimator(config.network)
+    if options.minutiae or options.nfiq2:
+        try:
+            from .evaluation import matching
+
+            matching._extractor(False)
+            if options.nfiq2:
+                matching._extractor(True)
+        except Exception:  # noqa: BLE001 - only a warm-up: the image task reports real errors
+            pass
+
+
 # --------------------------------------------------------------------------------------------
 # Driver
 # --------------------------------------------------------------------------------------------
@@ -179,6 +197,9 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
               options: ExportOptions = ExportOptions(), workers: int = 2, scheduler: str | None = None,
               progress: bool = True, on_result: Callable[[dict], None] | None = None) -> BatchSummary:
     """Process ``items`` with Dask; write ``errors.jsonl`` and ``batch.json`` in ``out_dir``.
+
+    Workers are warmed up (weights, NBIS) before the clock of ``summary.seconds`` starts; the
+    cluster start and warm-up are ``summary.startup_seconds``.
 
     ``workers`` local worker processes (one thread each) unless ``scheduler`` names a running
     ``distributed`` scheduler (then its workers are used). ``workers=0`` runs in this process
@@ -264,7 +285,7 @@ def _run_dask(todo: list[BatchItem], config: PipelineConfig, options: ExportOpti
         client = Client(cluster)
     try:
         summary.workers = len(client.scheduler_info().get("workers", {})) or workers
-        client.run(limit_threads)
+        client.run(warm_up, config, options)
         summary.startup_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
         futures = [client.submit(process_item, it, config, options, pure=False) for it in todo]
