@@ -230,7 +230,7 @@ def test_benchmark_pipeline_goals():
 
     from finger3d.commands.bench import default_bench_image
 
-    cfg = PipelineConfig(network=NetworkConfig(threads=2))
+    cfg = PipelineConfig()
     finger3d.reconstruct(default_bench_image(), cfg).unwarp("ellipsoidal")  # warm-up
     whole, recon = [], []
     for _ in range(5):
