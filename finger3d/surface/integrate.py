@@ -26,8 +26,9 @@ from typing import Literal
 
 import cv2
 import numpy as np
-import scipy.linalg
 import scipy.ndimage as ndi
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 Method = Literal["two_path", "least_squares"]
 
@@ -214,8 +215,8 @@ class _Level:
         """
         if self.unit_weights:
             out = cv2.filter2D(z, -1, _NEIGHBOURS, dst=out, borderType=cv2.BORDER_CONSTANT)
-            out += self.diag * z               # the diagonal holds the anchor penalties
             out *= self.active_f
+            cv2.accumulateProduct(self.diag, z, out)   # += diag * z (holds the anchor penalties)
             return out
         if out is None:
             out = np.empty(self.shape, np.float32)
@@ -250,35 +251,19 @@ class _Level:
         ay, ax = np.divmod(self.anchor_idx, w)
         return _Level(active, wx, wy, (ay // 2) * (w // 2) + ax // 2, self.anchor_w, omega)
 
-    def banded_cholesky(self) -> tuple[np.ndarray, bool]:
-        """Cholesky factor (scipy upper banded form) of the level's matrix, for the coarsest level.
-
-        The matrix is symmetric positive definite (every connected component holds an anchor;
-        inactive pixels are identity rows). Pixels are numbered along the longer side, so the
-        bandwidth is the shorter side s and the factorisation costs O(n s^2).
-        Returns (factor, transposed numbering).
-        """
-        transposed = self.shape[1] > self.shape[0]
-        diag, wx, wy = self.diag, self.wx, self.wy
-        if transposed:                                # number the pixels column by column
-            diag, wx, wy = diag.T, wy.T, wx.T
-        h, w = diag.shape
+    def matrix(self) -> sp.csc_matrix:
+        """The level's matrix as a sparse float64 matrix (coarsest level); inactive pixels: identity."""
+        h, w = self.shape
         n = h * w
-        ab = np.zeros((w + 1, n))
-        ab[w] = diag.ravel()
-        wxf = np.zeros((h, w))
-        wxf[:, :-1] = wx
-        ab[w - 1, 1:] = -wxf.ravel()[:n - 1]          # a[j - 1, j]: edge (j - 1, j) along a row
-        ab[0, w:] = -wy.ravel()                       # a[j - w, j]: edge (j - w, j) across rows
-        return scipy.linalg.cholesky_banded(ab, lower=False), transposed
-
-    def coarse_solve(self, factor: tuple[np.ndarray, bool], r: np.ndarray) -> np.ndarray:
-        """A^-1 r with the factor of :meth:`banded_cholesky` (float32 in and out)."""
-        cb, transposed = factor
-        rr = r.T if transposed else r
-        e = scipy.linalg.cho_solve_banded((cb, False), rr.ravel().astype(np.float64))
-        e = e.astype(np.float32).reshape(rr.shape)
-        return e.T if transposed else e
+        wx = np.zeros((h, w))
+        wx[:, :-1] = self.wx
+        wx = wx.ravel()[:n - 1]
+        wy = self.wy.ravel().astype(np.float64)
+        diagonals = [-wy, -wx, self.diag.ravel().astype(np.float64), -wx, -wy]
+        offsets = [-w, -1, 0, 1, w]
+        keep = [k for k, d in enumerate(diagonals) if d.size]       # 1-pixel-wide grids
+        return sp.diags([diagonals[k] for k in keep], [offsets[k] for k in keep], shape=(n, n),
+                        format="csc")
 
 
 def _restrict(r: np.ndarray) -> np.ndarray:
@@ -300,7 +285,9 @@ class _Multigrid:
     the anchor penalties, so every level is assembled directly by slicing. The coarse correction
     is over-relaxed by ``scale`` (the usual fix of unsmoothed aggregation); symmetric damped
     Jacobi pre- and post-smoothing keep the V-cycle a valid (symmetric) CG preconditioner.
-    The coarsest level is solved by a banded Cholesky factorisation.
+    The coarsest level is solved by a sparse LU factorisation (SuperLU; a LAPACK banded
+    Cholesky is faster single-threaded but stalls for seconds under a multi-threaded BLAS on a
+    busy machine).
     """
 
     def __init__(self, fine: _Level, n_levels: int, omega: float = 0.8, scale: float = 1.6):
@@ -308,14 +295,14 @@ class _Multigrid:
         self.levels = [fine]
         for _ in range(n_levels - 1):
             self.levels.append(self.levels[-1].coarsen(omega))
-        self.coarse = self.levels[-1].banded_cholesky()
+        self.coarse = spla.splu(self.levels[-1].matrix())
         # prolongation target masks, pre-scaled by the over-relaxation
         self.prolong_w = [self.scale * lv.active for lv in self.levels[:-1]]
 
     def _cycle(self, k: int, r: np.ndarray) -> np.ndarray:
         lv = self.levels[k]
         if k == len(self.levels) - 1:
-            return lv.coarse_solve(self.coarse, r)
+            return self.coarse.solve(r.ravel().astype(np.float64)).astype(np.float32).reshape(lv.shape)
         x = lv.jacobi * r
         res = r - lv.apply(x)
         ec = self._cycle(k + 1, _restrict(res))
@@ -331,28 +318,38 @@ class _Multigrid:
         return self._cycle(0, r)
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """Inner product without BLAS (einsum): a multi-threaded BLAS on these ~10^5-element
+    vectors spins for milliseconds per call on a busy machine; this is one single-thread pass."""
+    return float(np.einsum("ij,ij->", a, b))
+
+
+def _norm(a: np.ndarray) -> float:
+    return float(np.sqrt(_dot(a, a)))
+
+
 def _pcg(apply, b: np.ndarray, precond, tol: float, maxiter: int) -> tuple[np.ndarray, int]:
     """Preconditioned conjugate gradients from x = 0 (float32); stops at ||r|| <= tol.
 
     The residual is tested before each preconditioner call, so none is wasted on the last step.
     """
     x = np.zeros_like(b)
-    if float(np.linalg.norm(b)) <= tol:
+    if _norm(b) <= tol:
         return x, 0
     r = b.copy()
     z = precond(r)
     p = z.copy()
-    rz = float(np.vdot(r, z))
+    rz = _dot(r, z)
     ap = np.empty_like(b)
     for it in range(1, maxiter + 1):
         apply(p, out=ap)
-        alpha = np.float32(rz / float(np.vdot(p, ap)))
+        alpha = np.float32(rz / _dot(p, ap))
         x += alpha * p
         r -= alpha * ap
-        if float(np.linalg.norm(r)) <= tol:
+        if _norm(r) <= tol:
             break
         z = precond(r)
-        rz_new = float(np.vdot(r, z))
+        rz_new = _dot(r, z)
         p *= np.float32(rz_new / rz)
         p += z
         rz = rz_new
@@ -392,20 +389,26 @@ def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: t
     anchors, labels = _anchors(mask, start_yx)
     wx, wy = _edge_weights(mask)
     b = _divergence(*_edge_targets(gx, gy, wx, wy), mask.shape)
-    tol = rtol * (float(np.linalg.norm(b)) or 1.0)
+    tol = rtol * (_norm(b) or 1.0)
     anchor_idx = np.array([yy * w + xx for yy, xx in anchors], np.int64)
     fine = _Level(mask, wx, wy, anchor_idx, np.ones(len(anchors), np.float32), 0.8,
                   unit_weights=True)
     mg = _Multigrid(fine, n_levels)
     z = np.zeros((h, w)) if x0 is None else x0
     iters = 0
-    for _ in range(4):      # refinement rounds; one is the rule, a second a float32 safeguard
-        r = fine.residual64(b, z)
-        if float(np.linalg.norm(r)) <= tol or iters >= maxiter:
+    r = fine.residual64(b, z)
+    for _ in range(4):      # refinement rounds; one is the rule, more a float32 safeguard
+        if _norm(r) <= tol or iters >= maxiter:
             break
-        e, it = _pcg(fine.apply, r.astype(np.float32), mg, tol, maxiter - iters)
+        r32 = r.astype(np.float32)
+        e, it = _pcg(fine.apply, r32, mg, tol, maxiter - iters)
         iters += it
         z += e
+        # true residual of the correction, r - A e: e is small, so float32 is exact enough
+        # (error ~1e-7 |r|, far below tol); the float64 residual only for another round
+        if _norm(r32 - fine.apply(e)) <= tol:
+            break
+        r = fine.residual64(b, z)
     # exact zero at every component's anchor (CG leaves ~rtol there)
     if labels is None:
         z -= z[start_yx]
