@@ -280,8 +280,12 @@ def _run_dask(todo: list[BatchItem], config: PipelineConfig, options: ExportOpti
             from .errors import ConfigError
 
             raise ConfigError(f"--workers must be >= 1 (or 0 for no Dask), got {workers}")
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        import warnings
+
+        with warnings.catch_warnings():  # "port 8787 in use" when another cluster runs here
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
         summary.workers = len(client.scheduler_info().get("workers", {})) or workers
