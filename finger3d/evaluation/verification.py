@@ -67,7 +67,12 @@ def contact_print(sample: Sample, scale: float = 1.0) -> PrintOut:
     if abs(scale - 1.0) > 1e-9:
         img = cv2.resize(img, None, fx=scale, fy=scale,
                          interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
-    return PrintOut(img, None, 0.0)
+    mask = None
+    border = np.concatenate([img[0], img[-1], img[:, 0], img[:, -1]])
+    if np.median(border) < 0.05:  # device prints (ds1 SIRE) have a black background: mask it out
+        fg = cv2.GaussianBlur(img, (0, 0), 3.0) > 0.03
+        mask = cv2.erode(fg.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+    return PrintOut(img, mask, 0.0)
 
 
 def _unwarp_out(res) -> PrintOut:
