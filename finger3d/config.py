@@ -42,6 +42,8 @@ class PreprocessConfig:
     distal_length_widths: float = 2.0            # the "finger" for the disk: the part within this
                                                  # many finger widths of the tip (0 = whole mask)
     period_method: Literal["xsignature", "fourier"] = "fourier"
+    fixed_scale: float | None = None             # preprocessed px per input px for a rig of known
+                                                 # magnification; None = from the ridge period
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
     max_ridge_period_px: float = 40.0
     analysis_period_px: float = 7.0              # the disk is analysed shrunk to about this period

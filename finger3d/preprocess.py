@@ -449,6 +449,8 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("margin_px, smoothing_sigma_px and border_smoothing_px must be >= 0")
     if not 0.0 <= c.hysteresis_fraction <= 1.0:
         problems.append("hysteresis_fraction must be in [0, 1]")
+    if c.fixed_scale is not None and not 0.05 <= c.fixed_scale <= 20.0:
+        problems.append("fixed_scale must be in [0.05, 20] or None")
     if problems:
         raise ConfigError("invalid PreprocessConfig: " + "; ".join(problems))
 
@@ -549,7 +551,7 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
         raise NoFingerError(f"no ridge pattern found in the central disk of the finger "
                             f"(orientation coherence {coherence:.2f}, minimum "
                             f"{cfg.min_ridge_coherence:.2f})")
-    scale = float(cfg.target_ridge_period_px / period)
+    scale = float(cfg.target_ridge_period_px / period if cfg.fixed_scale is None else cfg.fixed_scale)
     t4 = time.perf_counter()
     timings["period"] = t4 - t3
 

@@ -131,6 +131,15 @@ def test_overrides_tip_and_yaw():
     assert q.yaw_deg == 80.0 and abs(np.degrees(np.arctan2(d_out[0], -d_out[1])) + 10.0) < 0.5
 
 
+def test_fixed_scale_for_a_rig_of_known_magnification():
+    """``fixed_scale`` replaces the period-based scale; the period is still measured."""
+    img = made_up_finger(0.0, period=8.0)
+    p = preprocess(img, PreprocessConfig(fixed_scale=1.5))
+    assert p.scale == 1.5
+    assert abs(np.sqrt(abs(np.linalg.det(p.transform[:, :2]))) - 1.5) < 1e-9
+    assert abs(p.input_ridge_period_px / 8.0 - 1) < 0.03
+
+
 def test_transform_and_resampling_helpers():
     img = made_up_finger(35.0)
     p = preprocess(img)
@@ -190,7 +199,8 @@ def test_no_finger(kind):
 
 @pytest.mark.parametrize("bad", [dict(clahe_clip_limit=0), dict(central_disk_fraction=0),
                                  dict(min_ridge_period_px=50), dict(period_method="hong"),
-                                 dict(tip_direction="north"), dict(hysteresis_fraction=2)])
+                                 dict(tip_direction="north"), dict(hysteresis_fraction=2),
+                                 dict(fixed_scale=0.0)])
 def test_bad_config(bad):
     with pytest.raises(ConfigError):
         preprocess(made_up_finger(0.0), dataclasses.replace(PreprocessConfig(), **bad))
