@@ -199,3 +199,46 @@ def test_training_is_reproducible_with_a_seed(tmp_path):
         res.append(load_weights(tmp_path / run / "gradnet.pt")[0].state_dict())
     for k in res[0]:
         assert torch.equal(res[0][k], res[1][k]), k
+
+
+def test_generate_dataset_keeps_earlier_fingers_in_manifest(tmp_path, monkeypatch):
+    """A run that adds fingers from ``start > 0`` keeps the fingers written before in
+    ``manifest.csv`` (while it runs and after), and a finger already finished is not redone."""
+    import json
+
+    from finger3d.network import gen
+    from finger3d.synth.dataset import done_marker, read_manifest
+
+    def fake_finger(index: int) -> list[dict]:
+        rows = [{"image": f"f{index}.png", "truth": f"f{index}.npz", "finger": index,
+                 "capture": 0, "view": "front", "kind": "contactless"}]
+        for r in rows:
+            (tmp_path / r["image"]).write_bytes(b"x")
+            (tmp_path / r["truth"]).write_bytes(b"x")
+        (tmp_path / done_marker(index)).write_text(json.dumps(rows))
+        return rows
+
+    for i in (0, 1):
+        fake_finger(i)
+    seen: list[int] = []
+    during: list[list[int]] = []
+
+    class SerialPool:  # stands in for the process pool: runs the jobs here
+        def __init__(self, *a): pass
+        def __enter__(self): return self
+        def __exit__(self, *a): return False
+        def imap_unordered(self, fn, jobs):
+            for job in jobs:
+                seen.append(job[1])
+                yield fake_finger(job[1])
+                during.append(sorted(int(r["finger"])
+                                     for r in read_manifest(tmp_path / "manifest.csv")))
+
+    class Ctx:
+        Pool = SerialPool
+
+    monkeypatch.setattr("multiprocessing.get_context", lambda *_: Ctx)
+    gen.generate_dataset(tmp_path, 2, seed=1, start=2, progress=False)
+    assert seen == [2, 3]
+    assert during == [[0, 1, 2], [0, 1, 2, 3]]
+    assert sorted(int(r["finger"]) for r in read_manifest(tmp_path / "manifest.csv")) == [0, 1, 2, 3]

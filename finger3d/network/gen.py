@@ -75,22 +75,28 @@ def generate_dataset(out: str | Path, n_fingers: int, seed: int, views: Iterable
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     jobs = [(str(out), i, int(seed), tuple(views), int(captures))
             for i in range(start, start + n_fingers)]
-    rows: list[dict] = []
+    # keep the fingers written by earlier runs in the manifest while this run adds its own
+    rows = [r for r in _rows_on_disk(out, start)
+            if not start <= int(r["finger"]) < start + n_fingers]
     ctx = mp.get_context("spawn")
     with ctx.Pool(max(1, workers)) as pool:
         for r in tqdm(pool.imap_unordered(_one, jobs), total=len(jobs), desc="fingers",
                       disable=not progress):
             rows.extend(r)
             write_manifest(out, rows)
-    # include fingers written by earlier runs outside this range
+    return write_manifest(out, _rows_on_disk(out, start + n_fingers))
+
+
+def _rows_on_disk(out: Path, at_least: int) -> list[dict]:
+    """Manifest rows of every finished finger ``0, 1, ...`` up to the first missing one at or
+    past index ``at_least``."""
     from ..synth.dataset import finished_rows
 
-    all_rows = []
+    rows: list[dict] = []
     i = 0
     while True:
-        fr = finished_rows(out, i)
-        if fr is None and i >= start + n_fingers:
-            break
-        all_rows.extend(fr or [])
+        finished = finished_rows(out, i)
+        if finished is None and i >= at_least:
+            return rows
+        rows.extend(finished or [])
         i += 1
-    return write_manifest(out, all_rows)
