@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ..config import UnwarpConfig
-from ..units import PIXEL_MM
+from ..units import PIXEL_MM, PRINT_PIXEL_MM
 from .arclength import forward_cylindrical, forward_ellipsoidal, forward_raw
 from .maps import invert_separable, place_in_print, render
 from .result import UnwarpResult
@@ -59,7 +59,7 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
         raise ValueError(f"unknown unwarp method {method!r}; expected one of {', '.join(METHODS)}")
     cfg = config or UnwarpConfig()
     t0 = time.perf_counter()
-    gradient = np.asarray(gradient, np.float32)
+    gradient = np.asarray(gradient)        # float32 after the crop below (no full-frame copy)
     mask = np.asarray(mask, bool) & np.isfinite(gradient[0]) & np.isfinite(gradient[1])
     if not mask.any():
         raise ValueError("empty mask: nothing to unwarp")
@@ -67,13 +67,24 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
     # for. The arc-length methods cap |g| inside their step; the others get a clipped copy.
     lim = None if cfg.max_slope is None else float(np.float32(cfg.max_slope * PIXEL_MM))
     if lim is not None and method not in ("raw", "ellipsoidal", "cylindrical"):
-        gradient = np.clip(gradient, -np.float32(lim), np.float32(lim))
+        gradient = np.clip(np.asarray(gradient, np.float32), -np.float32(lim), np.float32(lim))
     if start is None and method != "raw":
         from ..surface.integrate import find_start_point
 
         g = gradient if lim is None else np.clip(gradient, -np.float32(lim), np.float32(lim))
         start = find_start_point(g[0], g[1], mask)
     energy = energy0 = roll = None
+    arc = method in ("raw", "ellipsoidal", "cylindrical")
+    # the arc-length methods run on the mask's bounding box (padded by what the print margin
+    # and the bilinear remap read), the same maps as on the whole frame, at a fraction of it
+    full_shape = mask.shape
+    y0, y1, x0, x1 = _work_box(mask, cfg.output_margin_px, start) if arc else (0, mask.shape[0], 0, mask.shape[1])
+    box = (slice(y0, y1), slice(x0, x1))
+    gradient = np.asarray(gradient[(slice(None),) + box], np.float32)
+    if arc:
+        mask = mask[box]
+        if start is not None:
+            start = (int(start[0]) - x0, int(start[1]) - y0)
     if method == "raw":
         u_mm, v_mm = forward_raw(mask)
     elif method == "ellipsoidal":
@@ -99,14 +110,44 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
                 u_mm, v_mm = forward_rotate(depth, mask, roll)
             else:
                 u_mm, v_mm = forward_rotate_unwarp(depth, gradient, mask, roll, start)
-    u_px, v_px, shape = place_in_print(u_mm, v_mm, mask, cfg.output_margin_px)
-    map_x, map_y = invert_separable(u_px, v_px, shape,
-                                    monotone=method in ("raw", "ellipsoidal", "cylindrical"))
-    image = np.asarray(image, np.float32)
+    u_px, v_px, shape = place_in_print(u_mm, v_mm, mask, cfg.output_margin_px, inplace=arc)
+    map_x, map_y = invert_separable(u_px, v_px, shape, monotone=arc)
+    image = np.asarray(image, np.float32)[box]
     if not np.isfinite(image).all():
         image = np.nan_to_num(image, nan=1.0)
     img, pmask = render(image, mask, map_x, map_y, cfg.background)
-    u = np.where(mask, u_px, np.float32(np.nan)).astype(np.float32, copy=False)
-    v = np.where(mask, v_px, np.float32(np.nan)).astype(np.float32, copy=False)
+    if x0:
+        map_x += np.float32(x0)
+    if y0:
+        map_y += np.float32(y0)
+    u = _full(u_px, mask, full_shape, box)
+    v = _full(v_px, mask, full_shape, box)
     return UnwarpResult(img, pmask, u, v, map_x, map_y, method, time.perf_counter() - t0,
                         energy, energy0, roll)
+
+
+def _work_box(mask: np.ndarray, margin_px: int, start: tuple[int, int] | None
+              ) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1): bounding box of ``mask`` (and ``start``), padded by the source px that
+    ``margin_px`` print px of flat margin cover plus 2 (bilinear reads), clipped to the frame."""
+    pad = int(np.ceil(margin_px * PRINT_PIXEL_MM / PIXEL_MM)) + 2
+    rows = np.flatnonzero(mask.any(1))
+    cols = np.flatnonzero(mask.any(0))
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]), int(cols[0]), int(cols[-1])
+    if start is not None:
+        c0, c1 = min(c0, int(start[0])), max(c1, int(start[0]))
+        r0, r1 = min(r0, int(start[1])), max(r1, int(start[1]))
+    h, w = mask.shape
+    return max(r0 - pad, 0), min(r1 + 1 + pad, h), max(c0 - pad, 0), min(c1 + 1 + pad, w)
+
+
+def _full(a: np.ndarray, mask: np.ndarray, shape: tuple[int, int], box) -> np.ndarray:
+    """float32 ``shape`` map: ``a`` inside ``mask`` at ``box``, NaN elsewhere (``a`` is
+    overwritten)."""
+    a = np.asarray(a, np.float32)
+    a[~mask] = np.nan
+    if a.shape == tuple(shape):
+        return a
+    out = np.full(shape, np.nan, np.float32)
+    out[box] = a
+    return out

@@ -10,6 +10,7 @@ strictly monotone. "cylindrical" keeps v = y * PIXEL_MM; "raw" keeps both flat.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ..units import PIXEL_MM
@@ -19,16 +20,17 @@ from .maps import cumulative_arc, flat_grid_mm
 def arc_step(g: np.ndarray, mask: np.ndarray, max_grad: float | None = None) -> np.ndarray:
     """Arc length per unit pixel step, sqrt(PIXEL_MM^2 + g^2) (mm per px, float32).
 
-    g is taken as 0 outside ``mask`` (flat) and its magnitude is capped at ``max_grad``
-    (mm per px) when given, which equals clipping g first.
+    g is taken as 0 outside ``mask`` (flat; g may be NaN there) and its magnitude is capped at
+    ``max_grad`` (mm per px) when given, which equals clipping g first.
     """
     g = np.asarray(g, np.float32)
-    sq = np.zeros(g.shape, np.float32)
-    np.multiply(g, g, out=sq, where=mask)
+    sq = cv2.multiply(g, g)
     if max_grad is not None:
-        np.minimum(sq, np.float32(max_grad) ** 2, out=sq)
+        cv2.min(sq, float(np.float32(max_grad) ** 2), dst=sq)
     sq += np.float32(PIXEL_MM ** 2)
-    return np.sqrt(sq, out=sq)
+    cv2.sqrt(sq, dst=sq)
+    sq[~np.asarray(mask, bool)] = np.float32(PIXEL_MM)
+    return sq
 
 
 def arc_u(gx: np.ndarray, mask: np.ndarray, start: tuple[int, int],

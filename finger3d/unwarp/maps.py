@@ -30,12 +30,18 @@ def cumulative_arc(step_mm: np.ndarray, ref: np.ndarray | int, axis: int,
 
     step_mm: (H, W) arc length per unit pixel step (mm per px), e.g. sqrt(PIXEL_MM^2 + g^2).
     ref: reference index along ``axis`` (scalar, or one per line of the other axis).
-    Returns the signed arc length in mm from the reference pixel (negative before it), plus
-    ``origin``. The trapezoid sum sum_{k=1..i} (s_k + s_{k-1}) / 2 is cumsum(s)_i - s_i / 2 - s_0 / 2,
-    so one cumulative sum does it (the s_0 term cancels against the reference).
+    Returns float32 (H, W): the signed arc length in mm from the reference pixel (negative
+    before it), plus ``origin``. The trapezoid sum sum_{k=1..i} (s_k + s_{k-1}) / 2 is
+    cumsum(s)_i - s_i / 2 - s_0 / 2, so one cumulative sum does it (the s_0 term cancels
+    against the reference). The cumulative sum is read off OpenCV's float64 integral image
+    (a difference of two of its rows or columns): 4x faster than ``np.cumsum`` and exact to
+    ~1e-12 mm.
     """
-    cum = np.cumsum(step_mm, axis=axis)
-    cum -= 0.5 * step_mm
+    s = np.ascontiguousarray(step_mm, np.float32)
+    total = cv2.integral(s, sdepth=cv2.CV_64F)        # (H+1, W+1): sum of s[:y, :x]
+    other = total[:-1, 1:] if axis == 1 else total[1:, :-1]
+    cum = cv2.subtract(total[1:, 1:], other, dtype=cv2.CV_32F)   # cumsum(s) along axis
+    cv2.scaleAdd(s, -0.5, cum, dst=cum)                # cumsum(s) - s / 2
     ref = np.asarray(ref)
     if ref.ndim:
         base = np.take_along_axis(cum, np.expand_dims(ref, axis), axis=axis)
@@ -52,36 +58,54 @@ def make_monotone(a: np.ndarray, axis: int) -> np.ndarray:
     return np.maximum.accumulate(a - ramp, axis=axis) + ramp
 
 
-def place_in_print(u_mm: np.ndarray, v_mm: np.ndarray, mask: np.ndarray, margin_px: int
-                   ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+def _mask_range(a: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
+    """(min, max) of ``a`` over ``mask`` (one OpenCV pass, no gather)."""
+    lo, hi, _, _ = cv2.minMaxLoc(np.asarray(a, np.float32), np.asarray(mask, bool).view(np.uint8))
+    return float(lo), float(hi)
+
+
+def place_in_print(u_mm: np.ndarray, v_mm: np.ndarray, mask: np.ndarray, margin_px: int,
+                   inplace: bool = False) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """Convert dense forward maps in mm to print px, shifted so the mask starts at ``margin_px``.
 
-    Returns (u_px, v_px, (print_height, print_width)).
+    ``inplace``: overwrite ``u_mm``, ``v_mm`` (float32) with the result. Returns (u_px, v_px,
+    (print_height, print_width)).
     """
-    um = u_mm[mask]
-    vm = v_mm[mask]
-    u0, u1 = float(um.min()) / PRINT_PIXEL_MM, float(um.max()) / PRINT_PIXEL_MM
-    v0, v1 = float(vm.min()) / PRINT_PIXEL_MM, float(vm.max()) / PRINT_PIXEL_MM
-    u = u_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - u0)
-    v = v_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - v0)
+    u_lo, u_hi = _mask_range(u_mm, mask)
+    v_lo, v_hi = _mask_range(v_mm, mask)
+    u0, u1 = u_lo / PRINT_PIXEL_MM, u_hi / PRINT_PIXEL_MM
+    v0, v1 = v_lo / PRINT_PIXEL_MM, v_hi / PRINT_PIXEL_MM
+    if inplace:
+        u, v = u_mm, v_mm
+        u *= np.asarray(1.0 / PRINT_PIXEL_MM, u.dtype)
+        u += np.asarray(margin_px - u0, u.dtype)
+        v *= np.asarray(1.0 / PRINT_PIXEL_MM, v.dtype)
+        v += np.asarray(margin_px - v0, v.dtype)
+    else:
+        u = u_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - u0)
+        v = v_mm * (1.0 / PRINT_PIXEL_MM) + (margin_px - v0)
     shape = (int(np.ceil(v1 - v0)) + 2 * margin_px + 1, int(np.ceil(u1 - u0)) + 2 * margin_px + 1)
     return u, v, shape
 
 
 @functools.lru_cache(maxsize=8)
-def _line_positions(n_lines: int, n: int) -> np.ndarray:
-    """0, 1, ..., n-1 repeated for ``n_lines`` lines, flat float64 (read-only, cached)."""
-    a = np.tile(np.arange(n, dtype=np.float64), n_lines)
+def _line_positions(n_lines: int, positions: tuple[int, ...] | int) -> np.ndarray:
+    """The sample positions of one line (0, 1, ..., n-1 for an int n) repeated for ``n_lines``
+    lines, flat float64 (read-only, cached)."""
+    pos = np.arange(positions) if isinstance(positions, int) else np.array(positions)
+    a = np.tile(pos.astype(np.float64), n_lines)
     a.flags.writeable = False
     return a
 
 
-def _interp_lines(xp: np.ndarray, fp: np.ndarray | None, q: np.ndarray) -> np.ndarray:
+def _interp_lines(xp: np.ndarray, fp: np.ndarray | None, q: np.ndarray,
+                  positions: tuple[int, ...] | None = None) -> np.ndarray:
     """Row-wise ``np.interp``: for each row r, interpolate fp[r] at q[r] given increasing xp[r].
 
-    ``fp=None`` means the index along the row (0, 1, ..., n-1), i.e. the fractional position
-    of q in xp. Vectorised by offsetting each row so the concatenation is increasing. Queries
-    outside a row's range are clamped to its end values.
+    ``fp=None`` means the position along the row of each sample of xp: 0, 1, ..., n-1, or
+    ``positions`` when given (xp sampled at those columns), i.e. the fractional position of q in
+    xp. Vectorised by offsetting each row so the concatenation is increasing. Queries outside a
+    row's range are clamped to its end values.
     """
     n_rows, n = xp.shape
     lo = xp[:, :1].astype(np.float64)
@@ -91,7 +115,10 @@ def _interp_lines(xp: np.ndarray, fp: np.ndarray | None, q: np.ndarray) -> np.nd
     qc = np.clip(q, lo, hi)
     qc += off
     xo = np.add(xp, off, dtype=np.float64)
-    f = _line_positions(n_rows, n) if fp is None else np.ravel(fp)
+    if fp is None:
+        f = _line_positions(n_rows, n if positions is None else positions)
+    else:
+        f = np.ravel(fp)
     return np.interp(qc.ravel(), xo.ravel(), f).reshape(q.shape)
 
 
@@ -112,8 +139,15 @@ def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
                      borderMode=cv2.BORDER_REPLICATE)
 
 
+def _subsample_index(n: int, step: int) -> np.ndarray:
+    """0, step, 2 step, ... and n - 1 (the last index always kept)."""
+    idx = np.arange(0, n, step)
+    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+
 def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int, int],
-                     step: int = 2, monotone: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                     step: int = 3, monotone: bool = False, source_step: int = 2
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Backward maps (map_x, map_y), float32 print-sized, for dense forward maps in print px.
 
     Requires u increasing along rows and v increasing along columns (forced with a running
@@ -122,28 +156,40 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     x = X1(y, U) and the v there, V1(y, U); pass 2 inverts V1 along y for each print column U
     at the print rows V, giving y, then x = X1(y, U). A tie (a collapsed fold) in a line is
     harmless to the 1D interpolation: no query falls strictly inside it.
-    The inversion runs on every ``step``-th print pixel (centred samples) and the maps are then
-    upsampled bilinearly: the backward map is smooth even where the forward map is steep (at the
-    silhouette arc length grows like arcsin, its inverse like sin), so this costs ~no accuracy.
-    Print pixels beyond the source grid are clamped to its border (the remapped mask, not the
-    maps, says what the print sees).
+    Coarse sampling (the backward map is smooth even where the forward map is steep: at the
+    silhouette arc length grows like arcsin, its inverse like sin): the inversion runs on every
+    ``step``-th print pixel (centred samples), from every ``source_step``-th source row and
+    column (plus the last), and the maps are then upsampled bilinearly. Against the exact
+    inversion (step 1, source_step 1) the defaults move the print-space position of a print
+    pixel by 0.004-0.007 mm RMS (worst at the silhouette), and the print's position error
+    against the generator's exact unwarp (similarity RMS) changes by < 0.006 mm
+    (``tools/bench_geometry.py --sections inversion``). Print pixels beyond the source grid are
+    clamped to its border (the remapped mask, not the maps, says what the print sees).
     """
     h, w = u_px.shape
     hp, wp = print_shape
     hc, wc = -(-hp // step), -(-wp // step)
     centre = 0.5 * (step - 1)
+    rows = _subsample_index(h, source_step)                          # source rows used
+    cols = _subsample_index(w, source_step)                          # source columns used
+    u = np.asarray(u_px, np.float32)[rows]
     # the inversion needs non-decreasing lines only (a fold collapses to a tie)
-    u = u_px if monotone else np.maximum.accumulate(np.asarray(u_px, np.float32), axis=1)
+    if not monotone:
+        u = np.maximum.accumulate(u, axis=1)
+    if source_step > 1:
+        u = u[:, cols]
     q = np.arange(wc, dtype=np.float64) * step + centre
-    x1 = _interp_lines(u, None, np.broadcast_to(q, (h, wc))).astype(np.float32)   # (h, wc)
-    rows = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, wc))
-    v1 = _sample(v_px, x1, rows)                              # (h, wc) print v there
-    v1 = np.maximum.accumulate(np.ascontiguousarray(v1.T), axis=1)   # (wc, h), non-decreasing
+    x1 = _interp_lines(u, None, np.broadcast_to(q, (rows.size, wc)),
+                       None if source_step == 1 else tuple(cols.tolist())).astype(np.float32)
+    ys = np.broadcast_to(rows.astype(np.float32)[:, None], (rows.size, wc))
+    v1 = _sample(v_px, x1, ys)                                       # (rows, wc) print v there
+    v1 = np.maximum.accumulate(np.ascontiguousarray(v1.T), axis=1)   # (wc, rows) non-decreasing
     qv = np.arange(hc, dtype=np.float64) * step + centre
-    map_y = np.ascontiguousarray(_interp_lines(v1, None, np.broadcast_to(qv, (wc, hc))).T,
-                                 np.float32)                   # (hc, wc)
-    cols = np.broadcast_to(np.arange(wc, dtype=np.float32), (hc, wc))
-    map_x = _sample(x1, cols, map_y)                         # X1 at (row y, column U)
+    k = np.ascontiguousarray(_interp_lines(v1, None, np.broadcast_to(qv, (wc, hc))).T,
+                             np.float32)                             # (hc, wc) fractional row index
+    ccols = np.broadcast_to(np.arange(wc, dtype=np.float32), (hc, wc))
+    map_x = _sample(x1, ccols, k)                                    # X1 at (row y, column U)
+    map_y = k if source_step == 1 else np.interp(k, np.arange(rows.size), rows).astype(np.float32)
     if step > 1:
         size = (wc * step, hc * step)
         map_x = cv2.resize(map_x, size, interpolation=cv2.INTER_LINEAR)[:hp, :wp]
@@ -153,13 +199,18 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
 
 def render(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
            background: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Remap the source image and mask into the print (bilinear). Background outside: ``background``."""
-    img = cv2.remap(np.ascontiguousarray(image, np.float32), map_x, map_y, cv2.INTER_LINEAR,
+    """Remap the source image and mask into the print (bilinear). Background outside: ``background``.
+
+    A print pixel sees the finger where the bilinearly remapped mask is >= 1/2 (the mask is
+    remapped as 8-bit 0/255, half the cost of float).
+    """
+    img = cv2.remap(np.asarray(image, np.float32), map_x, map_y, cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
-    m = cv2.remap(mask.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR,
-                  borderMode=cv2.BORDER_CONSTANT, borderValue=0.0) > 0.5
-    np.copyto(img, np.float32(background), where=~m)
-    return img, m
+    m8 = cv2.remap(mask.view(np.uint8) * np.uint8(255), map_x, map_y, cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    outside = m8 < 128
+    np.copyto(img, np.float32(background), where=outside)
+    return img, ~outside
 
 
 def flat_grid_mm(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
