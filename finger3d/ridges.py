@@ -43,6 +43,7 @@ __all__ = [
     "coarse_ridge_period",
     "mean_ridge_period",
     "orientation_field",
+    "autocorrelation_period",
     "period_spread",
     "ridge_period_map",
     "xsignature_period",
@@ -228,7 +229,8 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
                   min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                   max_period_px: float = DEFAULT_MAX_PERIOD_PX,
                   min_coverage: float = 0.5, whitening: float | None = None,
-                  octave_ratio: float = 0.35) -> BlockSpectra:
+                  octave_ratio: float = 0.35,
+                  peak_refine: Literal["excess", "whitened"] = "excess") -> BlockSpectra:
     """Local Fourier analysis on overlapping blocks (all blocks in one batched FFT).
 
     Each block of ``block_px`` x ``block_px`` px whose mask coverage is at least ``min_coverage``
@@ -279,6 +281,7 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
         np.maximum(np.bincount(rings.ravel()), 1)
     bg, slope = _background(prof, fr * b, b / max_period_px, b / min_period_px, whitening,
                             return_slope=True)
+    excess = np.maximum(power - bg[None], 0.0) if peak_refine == "excess" else None
     power /= bg[None]
     band = (fr >= 1.0 / max_period_px) & (fr <= 1.0 / min_period_px)
     half = band & ((fxv[None, :] > 0) | (fyv[:, None] > 0))              # one of +-k
@@ -304,6 +307,10 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
         fh = np.hypot(hx, hy) / b
         use = (sub >= octave_ratio * power[n, ky, kx]) & (fh >= 1.0 / max_period_px)
         fy, fx = np.where(use, fy / 2.0, fy), np.where(use, fx / 2.0, fx)
+    if peak_refine == "excess":
+        fy, fx = _refine_excess(excess, fy * b, fx * b, b)
+        fy, fx = fy / b, fx / b
+        slope = 0.0                                  # no whitening shift to undo
     freq = np.hypot(fx, fy)
     # the whitening k^-slope shifts the log-parabola vertex of a window-smoothed peak outwards by
     # -slope * sigma_k^2 / k (sigma_k: spectral width of the Gaussian window, in bins); undo it
@@ -335,6 +342,43 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
     return out
 
 
+def _refine_excess(excess: np.ndarray, ky: np.ndarray, kx: np.ndarray,
+                   b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-bin wave vector (bins) of each block's peak near (ky, kx), by a log-parabola along
+    each axis through the power *above* the fitted background (``excess``, rfft layout).
+
+    Dividing by the background (whitening) is what finds the ridge peak among shading and
+    noise, but it tilts the peak: a falling background k^s moves the vertex of the whitened
+    peak outwards by -s var/k (var: the peak's variance in bins^2). Real ridge peaks are wider
+    than the window's own (curved ridges, period changes within a block), so no fixed correction
+    undoes it; the excess power has the peak's own shape and needs none.
+    """
+    n = np.arange(excess.shape[0])
+    nh = excess.shape[2]
+    iy = np.rint(ky).astype(int)
+    ix = np.rint(kx).astype(int)
+    neg = ix < 0                                      # mirror into the rfft half plane
+    iy, ix = np.where(neg, -iy, iy), np.abs(ix)
+    ky, kx = np.where(neg, -ky, ky), np.abs(kx)
+    ix = np.minimum(ix, nh - 1)
+
+    def at(yy, xx):
+        conj = xx < 0
+        yy, xx = np.where(conj, -yy, yy), np.minimum(np.abs(xx), nh - 1)
+        return excess[n, yy % b, xx]
+
+    e0 = at(iy, ix)
+    floor = 1e-3 * e0 + 1e-20
+    l0 = np.log(e0 + floor)
+    dy = _parabola(np.log(at(iy - 1, ix) + floor), l0, np.log(at(iy + 1, ix) + floor))
+    dx = _parabola(np.log(at(iy, ix - 1) + floor), l0, np.log(at(iy, ix + 1) + floor))
+    ok = e0 > 0
+    fy = np.where(ok, iy + dy, ky)
+    fx = np.where(ok, ix + dx, kx)
+    fy = np.where(fy > b / 2.0, fy - b, fy)           # back to signed ky
+    return np.where(neg, -fy, fy), np.where(neg, -fx, fx)
+
+
 def _bilinear_power(power: np.ndarray, ky: np.ndarray, kx: np.ndarray, b: int) -> np.ndarray:
     """Power of each block (n, b, b/2+1 rfft layout) at fractional bins (ky wraps, kx >= 0)."""
     n = np.arange(power.shape[0])
@@ -352,12 +396,15 @@ def _bilinear_power(power: np.ndarray, ky: np.ndarray, kx: np.ndarray, b: int) -
 def coarse_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
                         min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                         max_period_px: float = DEFAULT_MAX_PERIOD_PX,
-                        whitening: float | None = None) -> tuple[float, float]:
+                        whitening: float | None = None,
+                        octave_ratio: float = 0.35) -> tuple[float, float]:
     """One global period for the whole masked image: (period px, quality in [0, 1]).
 
     Averages the power spectra of large blocks (about 4 x max_period, capped by the image) and
-    finds the peak of their radial profile. Used to size the blocks and windows of the local
-    estimators when the period is not known beforehand.
+    finds the peak of their radial profile (whitened like ``block_spectra``; the fundamental at
+    half the wave number is taken when its profile is at least ``octave_ratio`` x the peak's).
+    Used to size the blocks and windows of the local estimators when the period is not known
+    beforehand.
     """
     img = _as_float(image)
     m = _as_mask(mask, img.shape)
@@ -396,6 +443,16 @@ def coarse_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
     if hi <= lo:
         return float("nan"), 0.0
     k = lo + int(np.argmax(prof[lo:hi + 1]))
+    if octave_ratio > 0:
+        # the peak may be the 2nd harmonic of a non-sinusoidal ridge profile: take the
+        # fundamental (half the wave number) when it holds a local maximum of the profile at
+        # least octave_ratio x as strong and twice the (whitened) background, in band
+        h0, h1 = int(np.floor(k / 2.0 - 1)), int(np.ceil(k / 2.0 + 1))
+        if h0 >= max(lo, 1) and h1 <= hi:
+            kh = h0 + int(np.argmax(prof[h0:h1 + 1]))
+            if (prof[kh] >= octave_ratio * prof[k] and prof[kh] >= prof[kh - 1]
+                    and prof[kh] >= prof[kh + 1] and prof[kh] >= 2.0):   # 2 x the background
+                k = kh
     lm, l0, lp = np.log(prof[k - 1:k + 2] + 1e-12)
     d = float(_parabola(np.array(lm), np.array(l0), np.array(lp)))
     q = float(prof[max(k - 1, 0):k + 2].sum() / max(prof[lo:hi + 1].sum(), 1e-12))
@@ -551,13 +608,35 @@ def _robust_mean(values: np.ndarray, weights: np.ndarray | None = None,
     return float(np.average(v[keep], weights=wts[keep]))
 
 
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    c = np.cumsum(weights[order])
+    return float(values[order][min(np.searchsorted(c, 0.5 * c[-1]), c.size - 1)])
+
+
+def _octave_consistent(values: np.ndarray, weights: np.ndarray,
+                       tolerance: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The (values, weights) within a factor ``tolerance`` of their weighted median."""
+    v = np.asarray(values, np.float64).ravel()
+    w = np.asarray(weights, np.float64).ravel()
+    ok = np.isfinite(v) & np.isfinite(w) & (w > 0)
+    v, w = v[ok], w[ok]
+    if tolerance is None or v.size < 3:
+        return v, w
+    med = _weighted_median(v, w)
+    keep = (v >= med / tolerance) & (v <= med * tolerance)
+    return v[keep], w[keep]
+
+
 def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
                       method: Literal["fourier", "xsignature"] = "fourier",
                       region: np.ndarray | tuple[float, float, float] | None = None,
                       min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                       max_period_px: float = DEFAULT_MAX_PERIOD_PX,
                       block_px: int | None = None,
-                      period_hint_px: float | None = None) -> float:
+                      period_hint_px: float | None = None,
+                      octave_tolerance: float | None = 1.33,
+                      block_periods: float = 4.0) -> float:
     """Mean ridge period (px) inside ``mask`` AND ``region``.
 
     ``region`` is a bool array or a disk ``(cx, cy, radius)`` in px of this image (the paper's
@@ -565,7 +644,11 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
     of ``block_spectra`` whose centres fall in the region; ``"xsignature"``: trimmed mean of the
     valid Hong et al. block periods in the region. NaN if no block in the region is usable.
     Block and window sizes follow a coarse period estimate (``coarse_ridge_period``), or
-    ``period_hint_px`` when the caller has one.
+    ``period_hint_px`` when the caller has one. ``octave_tolerance`` (Fourier only): blocks
+    whose period is more than this factor away from the quality-weighted median of the region
+    are left out before the mean (a block locked on the second harmonic of a non-sinusoidal
+    ridge profile reads half the period; a few of them pull a trimmed mean down by 5-10% on
+    noisy prints); None keeps all.
     """
     img = _as_float(image)
     m = _as_mask(mask, img.shape)
@@ -580,7 +663,7 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
         p0, _ = coarse_ridge_period(img, m if reg.sum() < 4096 else reg, min_period_px,
                                     max_period_px)
         p0 = p0 if np.isfinite(p0) else 10.0
-    bpx = block_px or _auto_block(p0)
+    bpx = block_px or int(np.clip(_even(block_periods * p0), 16, 192))
     pad = bpx
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, img.shape[0])
     x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, img.shape[1])
@@ -590,7 +673,8 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
         ci = np.clip(bs.centres_y.astype(int), 0, sub.shape[0] - 1)
         cj = np.clip(bs.centres_x.astype(int), 0, sub.shape[1] - 1)
         inreg = rsub[ci[:, None], cj[None, :]]
-        return _robust_mean(bs.period[inreg], bs.quality[inreg])
+        return _robust_mean(*_octave_consistent(bs.period[inreg], bs.quality[inreg],
+                                                octave_tolerance))
     if method == "xsignature":
         step = max(2, _even(0.8 * p0))
         per, (cx, cy) = xsignature_period(sub, msub, block_px=step,
@@ -602,6 +686,78 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
         cj = np.clip(cx.astype(int), 0, sub.shape[1] - 1)
         return _robust_mean(per[rsub[ci[:, None], cj[None, :]]])
     raise ValueError(f"unknown period method {method!r} (use 'fourier' or 'xsignature')")
+
+
+def autocorrelation_period(image: np.ndarray, mask: np.ndarray | None = None,
+                           region: np.ndarray | tuple[float, float, float] | None = None,
+                           line_length_px: int = 97, line_width_px: int = 7,
+                           step_px: float = 8.0, orientation_sigma_px: float = 8.0,
+                           detrend_sigma_px: float = 10.0,
+                           min_period_px: float = DEFAULT_MIN_PERIOD_PX,
+                           max_period_px: float = 30.0) -> float:
+    """Mean ridge period (px) in a region from the autocorrelation of profiles across the ridges.
+
+    A reference for checking the spectral estimators on real prints: on a grid (``step_px``)
+    inside ``mask`` AND ``region`` (bool array or disk (cx, cy, r), px), a line of
+    ``line_length_px`` perpendicular to the local ridge orientation (structure tensor smoothed
+    over ``orientation_sigma_px``) is sampled, averaged over ``line_width_px`` along the ridges
+    (one cv2.remap for all lines) and detrended (minus a Gaussian of ``detrend_sigma_px``); the
+    unbiased autocorrelations of all lines are averaged and the period is the lag of the first
+    positive local maximum after the first zero crossing (parabolic, sub-sample).
+    Harmonics of a non-sinusoidal ridge profile, noise, pores and missed ridges do not move
+    that lag (checked in tests/test_ridges.py); a line that is not perpendicular to the ridges
+    reads long by 1/cos(error), so with noisy orientations it errs long by ~1%. NaN if no line.
+    """
+    img = _as_float(image)
+    m = _as_mask(mask, img.shape)
+    reg = _region_mask(img.shape, m, region)
+    if not reg.any():
+        return float("nan")
+    ys, xs = np.nonzero(reg)
+    gy = np.arange(ys.min(), ys.max() + 1, step_px)
+    gx = np.arange(xs.min(), xs.max() + 1, step_px)
+    cy, cx = (a.ravel() for a in np.meshgrid(gy, gx, indexing="ij"))
+    keep = reg[np.rint(cy).astype(int), np.rint(cx).astype(int)]
+    cy, cx = cy[keep], cx[keep]
+    orient = orientation_field(img, m, gradient_sigma_px=1.5, smoothing_sigma_px=orientation_sigma_px)
+    o = orient[np.rint(cy).astype(int), np.rint(cx).astype(int)]
+    ok = np.isfinite(o)
+    cy, cx, o = cy[ok], cx[ok], o[ok]
+    if cy.size == 0:
+        return float("nan")
+    L, W = int(line_length_px), int(line_width_px)
+    phi = -np.radians(o.astype(np.float64))            # ridge direction, image coords (y down)
+    rx, ry = np.cos(phi), np.sin(phi)
+    nx, ny = -ry, rx                                    # across the ridges
+    k = np.arange(L) - (L - 1) / 2.0
+    d = np.arange(W) - (W - 1) / 2.0
+    px = cx[:, None, None] + k[None, :, None] * nx[:, None, None] + d[None, None, :] * rx[:, None, None]
+    py = cy[:, None, None] + k[None, :, None] * ny[:, None, None] + d[None, None, :] * ry[:, None, None]
+    n = cy.size
+    samples = cv2.remap(img, px.reshape(n, L * W).astype(np.float32),
+                        py.reshape(n, L * W).astype(np.float32), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REFLECT)
+    prof = samples.reshape(n, L, W).mean(axis=2).astype(np.float32)
+    prof = prof - cv2.GaussianBlur(prof, (0, 0), sigmaX=detrend_sigma_px, sigmaY=1e-6,
+                                   borderType=cv2.BORDER_REFLECT)
+    prof = prof - prof.mean(axis=1, keepdims=True)
+    spec = np.fft.rfft(prof.astype(np.float64), 2 * L, axis=1)
+    ac = np.fft.irfft(np.abs(spec) ** 2, axis=1)[:, :L] / np.arange(L, 0, -1)[None, :]
+    ac = ac / np.maximum(ac[:, :1], 1e-20)
+    mean_ac = ac.mean(axis=0)
+    hi = min(int(np.ceil(max_period_px)) + 1, L - 2)
+    neg = np.nonzero(mean_ac[1:hi] < 0)[0]
+    if neg.size == 0:
+        return float("nan")
+    start = max(int(neg[0]) + 1, int(np.floor(min_period_px)), 1)
+    a, b, c = mean_ac[start - 1:hi - 1], mean_ac[start:hi], mean_ac[start + 1:hi + 1]
+    peaks = np.nonzero((b > a) & (b >= c) & (b > 0))[0]
+    if peaks.size == 0:
+        return float("nan")
+    j = start + int(peaks[0])
+    den = mean_ac[j - 1] - 2.0 * mean_ac[j] + mean_ac[j + 1]
+    off = 0.5 * (mean_ac[j - 1] - mean_ac[j + 1]) / den if den < 0 else 0.0
+    return float(j + np.clip(off, -0.5, 0.5))
 
 
 def period_spread(image: np.ndarray, mask: np.ndarray | None = None,

@@ -24,8 +24,13 @@ ASSETS = Path(__file__).resolve().parent.parent / "assets"
 DS1 = ASSETS / "real" / "ds1"
 SAMPLES = ASSETS / "samples"
 DS1_VIEW0 = sorted((DS1 / "raw").glob("*_0.png"))
-DS1_NOMINAL_SCALE = 1.28          # 2 x 0.58 x 10 / 9.1 (assets/real/ATTRIBUTION.md)
 DS1_MAGNIFICATION = 2 * 0.58      # device-print px per ds1 view-0 px (rig, fitted by matching)
+# The data notes' nominal scale 2 x 0.58 x 10 / 9.1 = 1.28 assumes a 9.1 px device-print period.
+# Measured in the central disk of the 21 device prints (tests below print it): autocorrelation
+# across the ridges 8.9 px (median), Fourier 8.6 px; no estimator reads 9.1 there. The
+# reference is therefore 2 x 0.58 x 10 / 8.9 = 1.30 (see README "Results").
+DS1_SIRE_DISK_PERIOD_PX = 8.9
+DS1_NOMINAL_SCALE = DS1_MAGNIFICATION * 10.0 / DS1_SIRE_DISK_PERIOD_PX
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -213,13 +218,19 @@ def test_uint8_input_accepted():
 
 
 # --------------------------------------------------------------------------------- ds1 (real)
-def _sire_period(name: str, method: str) -> float:
-    """Mean period of the device's unwrapped print of the same capture, in its central disk."""
-    s = read_image(DS1 / "sire" / f"SIRE-{name}_1.png")
+def _sire_disk(path: Path):
+    s = read_image(path)
     m, _ = segment_finger(s, PreprocessConfig())
     ys, xs = np.nonzero(m)
-    return ridges.mean_ridge_period(s, m, method,
-                                    region=(xs.mean(), ys.mean(), np.sqrt(0.2 * m.sum() / np.pi)))
+    return s, m, (xs.mean(), ys.mean(), np.sqrt(0.2 * m.sum() / np.pi))
+
+
+def _sire_period(name: str, method: str) -> float:
+    """Mean period of the device's unwrapped print of the same capture, in its central disk."""
+    s, m, disk = _sire_disk(DS1 / "sire" / f"SIRE-{name}_1.png")
+    if method == "autocorrelation":
+        return ridges.autocorrelation_period(s, m, region=disk)
+    return ridges.mean_ridge_period(s, m, method, region=disk)
 
 
 @pytest.fixture(scope="module")
@@ -229,25 +240,28 @@ def ds1_results():
     out = {}
     for f in DS1_VIEW0:
         name = f.name[:-len("_1_0.png")]
-        p = preprocess(read_image(f), PreprocessConfig())
+        img = read_image(f)
+        p = preprocess(img, PreprocessConfig())
         sire_scale = DS1_MAGNIFICATION * 10.0 / _sire_period(name, "fourier")
-        out[name] = (p, sire_scale)
-    print("\nds1 view 0: scale, vs 1.28, vs SIRE-derived, yaw, output axis tilt, tip on top, ms")
-    for name, (p, s_sire) in out.items():
+        acf_scale = 10.0 / ridges.autocorrelation_period(img, p.input_mask, region=disk_in_input(p))
+        out[name] = (p, sire_scale, acf_scale)
+    print(f"\nds1 view 0: scale, vs nominal {DS1_NOMINAL_SCALE:.3f}, vs SIRE-derived, vs the "
+          "autocorrelation of the same disk, yaw, output axis tilt, tip on top, ms")
+    for name, (p, s_sire, s_acf) in out.items():
         print(f"  {name:5s} {p.scale:.3f} {100 * (p.scale / DS1_NOMINAL_SCALE - 1):+6.1f}% "
-              f"{100 * (p.scale / s_sire - 1):+6.1f}%  {p.yaw_deg:7.2f} "
-              f"{axis_tilt_deg(p.mask):+.2f} {tip_is_on_top(p.mask)} "
+              f"{100 * (p.scale / s_sire - 1):+6.1f}% {100 * (p.scale / s_acf - 1):+6.1f}%  "
+              f"{p.yaw_deg:7.2f} {axis_tilt_deg(p.mask):+.2f} {tip_is_on_top(p.mask)} "
               f"{1e3 * p.timings['total']:.0f}")
     return out
 
 
 def test_ds1_yaw_and_tip(ds1_results):
-    for name, (p, _) in ds1_results.items():
+    for name, (p, _, _) in ds1_results.items():
         assert abs(axis_tilt_deg(p.mask)) < 3.0, name
         assert tip_is_on_top(p.mask), name
         assert p.tip_evidence == "border", name
     # the fingertip points left on every landscape image here, up on 1_4 (portrait)
-    yaws = {n: p.yaw_deg for n, (p, _) in ds1_results.items()}
+    yaws = {n: p.yaw_deg for n, (p, _, _) in ds1_results.items()}
     assert abs(wrap180(yaws.pop("1_4"))) < 10.0
     assert all(abs(wrap180(y - 90.0)) < 10.0 for y in yaws.values())
 
@@ -256,19 +270,52 @@ def test_ds1_scale_against_sire(ds1_results):
     """Scale vs the per-finger value implied by the rig magnification (2 x 0.58) and the period
     of the device's own unwrapped print of the same capture (same estimator, so its calibration
     cancels): the estimator must see the same ridges in the photo as in the device print.
-    The per-finger reference is itself rough (the device's disk is not the same skin as the
-    photo's, and its print is stretched by its own unwarping), hence 15% per finger."""
-    err = np.array([p.scale / s - 1 for p, s in ds1_results.values()])
-    assert abs(np.median(err)) < 0.05
-    assert np.all(np.abs(err) < 0.15)
+    The per-finger reference is itself rough: the device's disk is not the same skin as the
+    photo's, and its print is stretched by its own unwarping. On 1_4 the photo's disk has a
+    period 21% shorter than the device print's by the autocorrelation reference too (an
+    estimator-independent disagreement), so the per-finger bound is 15% on the others and
+    the estimator is held to the same-disk reference below."""
+    err = {n: p.scale / s - 1 for n, (p, s, _) in ds1_results.items()}
+    assert abs(np.median(list(err.values()))) < 0.05
+    assert all(abs(e) < 0.15 for n, e in err.items() if n != "1_4"), err
+    assert abs(err["1_4"]) < 0.20, err
 
 
-@pytest.mark.xfail(reason="the nominal 1.28 assumes the device prints have a 9.1 px period; the "
-                          "project's estimators (within 1-3% on synthetic ridges of known period) "
-                          "measure 8.3-8.6 px in their central disk (and 8.1-8.2 px on FVC2002 at "
-                          "500 ppi), so a true 10 px period needs ~1.36 here", strict=False)
+def test_ds1_scale_against_autocorrelation(ds1_results):
+    """The estimator against an independent one on the same disk of each real photo: the lag of
+    the first peak of the mean autocorrelation across the ridges (unbiased within 1% on
+    print-like synthetic ridges, tests/test_ridges.py). Real skin reads 2-4% shorter by the
+    Fourier estimate than by the autocorrelation (lines not quite perpendicular to noisy ridges
+    make the latter long by ~1%); measured: median +1.1%, largest +7.4% (1_2, where the Fourier
+    estimate is 6.96 px and the autocorrelation 7.44 px), hence 8% per image."""
+    err = np.array([p.scale / s - 1 for p, _, s in ds1_results.values()])
+    assert abs(np.median(err)) < 0.05, err
+    assert np.all(np.abs(err) < 0.08), err
+
+
+def test_ds1_device_print_period():
+    """The device prints' period in their central disk, by two estimators (the nominal scale
+    rests on it): 8.9 px, not the 9.1 px of the data notes."""
+    sire = sorted((DS1 / "sire").glob("SIRE-*.png"))
+    if not sire:
+        pytest.skip("assets/real/ds1 is missing")
+    acf, four = [], []
+    for f in sire:
+        s, m, disk = _sire_disk(f)
+        acf.append(ridges.autocorrelation_period(s, m, region=disk))
+        four.append(ridges.mean_ridge_period(s, m, "fourier", region=disk))
+    acf, four = np.array(acf), np.array(four)
+    print(f"\ndevice prints, central disk: autocorrelation median {np.nanmedian(acf):.2f} px, "
+          f"Fourier median {np.median(four):.2f} px ({len(sire)} prints)")
+    assert abs(np.nanmedian(acf) / DS1_SIRE_DISK_PERIOD_PX - 1) < 0.02
+    assert abs(np.median(four) / DS1_SIRE_DISK_PERIOD_PX - 1) < 0.05
+
+
+@pytest.mark.xfail(reason="per finger the period-based scale follows the finger's own ridge period "
+                          "(the data notes: +-8%), not the rig's magnification: 2_6 and 1_4 are "
+                          "-10% / +18% by the autocorrelation reference too", strict=False)
 def test_ds1_scale_against_nominal(ds1_results):
-    err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _ in ds1_results.values()])
+    err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _, _ in ds1_results.values()])
     assert abs(np.median(err)) < 0.05 and np.all(np.abs(err) < 0.10)
 
 

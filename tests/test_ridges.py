@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -170,3 +171,53 @@ def test_strong_second_harmonic_gives_the_fundamental():
     assert abs(ridges.mean_ridge_period(img, None, "fourier") / 12.0 - 1) < 0.03
     bs = ridges.block_spectra(img, None, 48, octave_ratio=0.0)
     assert abs(np.nanmedian(bs.period) / 6.0 - 1) < 0.05      # without the check: the harmonic
+
+
+def print_like(period: float, n: int = 400, seed: int = 0) -> np.ndarray:
+    """Curved ridges with a real print's defects: thin dark valleys (a strong 2nd harmonic),
+    sensor noise, a blotchy multi-scale skin texture and pores along the ridges."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:n, 0:n].astype(np.float64)
+    ph = 2 * np.pi * np.hypot(xx - 0.35 * n, yy - 0.45 * n) / period
+    w = np.mod(ph, 2 * np.pi) - np.pi
+    img = (1 - 0.9 * np.exp(-w ** 2 / (2 * 0.45 ** 2))).astype(np.float32)
+    pores = np.zeros_like(img)
+    pores[rng.integers(0, n, 1500), rng.integers(0, n, 1500)] = 1
+    s = 0.12 * period
+    pores = np.clip(cv2.GaussianBlur(pores, (0, 0), s) * (2 * np.pi * s * s), 0, 1)
+    img = img - 0.6 * pores * (img > 0.5)
+    g = rng.normal(0, 1, img.shape).astype(np.float32)
+    tex = sum(a * cv2.GaussianBlur(g, (0, 0), a) for a in (1.0, 3.0, 10.0))
+    img = img + 0.4 * tex / tex.std() + rng.normal(0, 0.4, img.shape).astype(np.float32)
+    return img.astype(np.float32)
+
+
+@pytest.mark.parametrize("period", [6.0, 7.0, 9.0, 11.0])
+def test_period_on_print_like_ridges(period):
+    """Non-sinusoidal, noisy ridges: blocks locked on the 2nd harmonic (half the period) are
+    left out of the mean and the peak is refined on the power above the background (before:
+    -13% at 11 px, -5% at 9 px, +3% on clean thin valleys); the autocorrelation reference
+    has neither problem."""
+    img = print_like(period)
+    disk = (200, 200, 120)
+    assert abs(ridges.mean_ridge_period(img, None, "fourier", region=disk) / period - 1) < 0.02
+    assert abs(ridges.autocorrelation_period(img, None, region=disk) / period - 1) < 0.015
+
+
+@pytest.mark.parametrize("period", [7.0, 9.0])
+def test_fourier_peak_not_tilted_by_whitening(period):
+    """Clean thin valleys (a peaked, harmonic-rich profile): within 1% (the whitened-peak
+    refinement read +2.8% here)."""
+    yy, xx = np.mgrid[0:400, 0:400].astype(np.float64)
+    w = np.mod(2 * np.pi * np.hypot(xx - 140, yy - 180) / period, 2 * np.pi) - np.pi
+    img = (1 - 0.9 * np.exp(-w ** 2 / (2 * 0.45 ** 2))).astype(np.float32)
+    est = ridges.mean_ridge_period(img, None, "fourier", region=(200, 200, 120))
+    assert abs(est / period - 1) < 0.01
+
+
+def test_autocorrelation_period_nan_and_mask():
+    img = oriented_sinusoid(30.0, 9.0, noise=0.1)
+    m = np.zeros(img.shape, bool)
+    assert np.isnan(ridges.autocorrelation_period(img, m))
+    m[60:180, 80:240] = True
+    assert abs(ridges.autocorrelation_period(img, m) / 9.0 - 1) < 0.01
