@@ -37,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=0, help="Dask local worker processes (0: serial)")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (instead of local workers)")
     parser.add_argument("--weights", type=Path, default=None, help="network weights (pipeline source)")
+    parser.add_argument("--fingers", type=int, default=None,
+                        help="use only the first N fingers of the synthetic set (default: all)")
 
 
 def _source(name: str, contact_scale: float, weights: Path | None):
@@ -60,13 +62,15 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..evaluation import report as rp
     from ..evaluation import verification as v
-    from ..evaluation.protocols import load_manifest
+    from ..evaluation.protocols import first_fingers, load_manifest
     from ..io import check_writable_dir, write_bytes_atomic, write_json_atomic
 
     out = check_writable_dir(args.out) if args.out else None
     methods = tuple(args.methods.split(",")) if args.methods else None
     if args.workers < 0:
         raise ConfigError(f"--workers must be >= 0, got {args.workers}")
+    if args.fingers is not None and args.fingers < 2:
+        raise ConfigError(f"--fingers must be >= 2 (impostor pairs need two fingers), got {args.fingers}")
     tables, paper = [], []
     with v.Runner(args.workers, args.scheduler) as runner:
         if args.protocol == "fvc":
@@ -88,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             if args.data is None:
                 raise ConfigError(f"eval-match {args.protocol} needs --data (a folder with manifest.csv)")
-            samples = load_manifest(args.data)
+            samples = first_fingers(load_manifest(args.data), args.fingers)
             src = _source(args.source, 1.0, args.weights)
             default = {"unsw": v.MATCHING_METHODS, "cl2c": ("raw", "ellipsoidal"),
                        "unwarp": v.UNWARP_METHODS}[args.protocol]
@@ -104,18 +108,25 @@ def run(args: argparse.Namespace) -> int:
             if args.protocol == "unsw":
                 res = v.unsw_experiment(samples, templates, ms, runner)
                 tables += [("unsw_cl_c", res.cl_c, rp.PAPER_CL_C), ("unsw_cl_cl", res.cl_cl, rp.PAPER_CL_CL)]
+                if "rotate+unwarp" in res.cl_c.columns:
+                    checks = rp.claim_checks(res.cl_c, res.cl_cl, templates.label) + \
+                        rp.goal_checks(res.cl_c, res.cl_cl, templates.label)
+                    print("\n".join(rp.checks_markdown(checks)) + "\n")
             elif args.protocol == "cl2c":
                 res = v.cl2c_experiment(samples, templates, ms, runner)
                 tables.append(("cl2c", res.table, rp.PAPER_CL2C))
             else:
                 res = v.unwarp_comparison(samples, templates, ms, runner)
                 tables.append(("unwarp", res.table, rp.PAPER_UNWARP))
-                print("seconds per image: " + ", ".join(f"{k} {s:.2f}" for k, s in res.seconds_per_image.items()))
+                print("seconds per image (wall): " + ", ".join(f"{k} {s:.3f}" for k, s in res.seconds_per_image.items()))
+                print("seconds per image (CPU): " + ", ".join(f"{k} {s:.3f}" for k, s in res.cpu_per_image.items()))
     md = []
     for name, table, ref in tables:
         md.append(f"## {table.title}\n\n{rp.markdown_table(table, ref)}\n")
         if out:
             v.save_scores(out / f"{name}_scores.csv", table)
+            from ..evaluation.protocols import write_pairs
+            write_pairs(out / f"{name}_pairs.csv", table.scored[table.columns[0]].pairs)
             write_json_atomic(out / f"{name}.json", table.as_dict())
             for row in table.rows:
                 rp.plot_roc_det(table, row, out / f"{name}_roc_{row.replace(' ', '_')}")

@@ -291,36 +291,107 @@ UNSW_LAYOUT = SynthLayout("unsw", POSES, captures=2, contact=1, seed=UNSW_SEED)
 CL2C_LAYOUT = SynthLayout("cl2c", ("front",), captures=6, contact=6, seed=CL2C_SEED)
 
 
-def _make_finger(index: int, out: str, layout: SynthLayout, config) -> list[dict]:
+def _make_finger(index: int, out: str, layout: SynthLayout, config) -> tuple[list[dict], float]:
+    """Write finger ``index`` (unless already finished); (manifest rows, CPU s spent here)."""
+    import time
+
     from ..synth import dataset as ds
 
     rows = ds.finished_rows(out, index)
     if rows is not None:
-        return rows
+        return rows, 0.0
     try:
         from ..batch import limit_threads
         limit_threads()
     except ImportError:  # pragma: no cover
         pass
+    c0 = time.process_time()
     kwargs = {} if config is None else {"config": config}
     sample = ds.generate_finger(ds.finger_seed(layout.seed, index), views=layout.views,
                                 captures=layout.captures, contact=layout.contact, finger=index, **kwargs)
-    return ds.write_finger(sample, out)
+    rows = ds.write_finger(sample, out)
+    return rows, time.process_time() - c0
+
+
+SET_RECORD = "evaluation_set.json"
+
+
+def set_record(layout: SynthLayout, synth_config=None) -> dict:
+    """What identifies a synthetic protocol set: layout (views, captures, contact prints,
+    dataset seed) and the generator config (None = defaults). Stored as ``evaluation_set.json``."""
+    import dataclasses
+
+    from ..synth import dataset as ds
+
+    import json
+
+    cfg = synth_config if synth_config is not None else ds.SynthConfig()
+    return json.loads(json.dumps({"layout": dataclasses.asdict(layout), "synth_config": repr(cfg)}))
 
 
 def make_synthetic_set(out: str | os.PathLike, layout: SynthLayout, n_fingers: int, runner=None,
                        synth_config=None) -> list[Sample]:
-    """Write (or complete: finished fingers are kept) a synthetic set of ``n_fingers`` fingers
-    laid out as ``layout`` with ``finger3d.synth``, and return its samples. Finger ``i`` is
-    drawn from ``finger_seed(layout.seed, i)``, so a set is a prefix of any larger one."""
-    from ..io import check_writable_dir
+    """Samples of the first ``n_fingers`` fingers of the synthetic set in ``out``, laid out as
+    ``layout``; missing fingers are made with ``finger3d.synth`` (finished ones are kept).
+
+    Finger ``i`` is drawn from ``finger_seed(layout.seed, i)``, so a smaller set is a prefix of
+    a larger one and one folder serves every size: ``manifest.csv`` lists every finished finger,
+    the returned samples only fingers ``0..n_fingers-1``. ``evaluation_set.json`` records the
+    layout, seeds and generator config (a folder made with another one is refused; one without
+    the record is adopted) and the CPU seconds each finger took to make (None: not recorded)."""
+    import json
+
+    from ..errors import ConfigError
+    from ..io import check_writable_dir, write_json_atomic
     from ..synth import dataset as ds
 
     out = check_writable_dir(out)
+    rec_path = out / SET_RECORD
+    want = set_record(layout, synth_config)
+    record = {**want, "fingers": {}}
+    if rec_path.exists():
+        old = json.loads(rec_path.read_text())
+        if {k: old.get(k) for k in want} != want:
+            raise ConfigError(f"{out} holds a synthetic set made with another layout or generator config "
+                              f"({SET_RECORD}); use another folder")
+        record["fingers"] = old.get("fingers", {})
+    # a folder of fingers without the record (written before it existed) is adopted as is
     idx = list(range(n_fingers))
     if runner is None:
-        rows = [r for i in idx for r in _make_finger(i, str(out), layout, synth_config)]
+        made = [_make_finger(i, str(out), layout, synth_config) for i in idx]
     else:
-        rows = [r for rs in runner.map(_make_finger, idx, str(out), layout, synth_config) for r in rs]
+        made = runner.map(_make_finger, idx, str(out), layout, synth_config)
+    for i, (_, cpu) in zip(idx, made):
+        if cpu > 0 or str(i) not in record["fingers"]:
+            record["fingers"][str(i)] = {"seed": ds.finger_seed(layout.seed, i),
+                                         "cpu_seconds": round(cpu, 2) if cpu > 0 else None}
+    rows = [r for rs, _ in made for r in rs]
+    k = n_fingers
+    while (more := ds.finished_rows(out, k)) is not None:   # fingers a larger run made before
+        rows += more
+        k += 1
+    write_json_atomic(rec_path, record)
     ds.write_manifest(out, rows)
-    return load_manifest(out)
+    keep = {str(i) for i in idx}
+    return [s for s in load_manifest(out) if s.finger in keep]
+
+
+def synth_cpu_seconds(out: str | os.PathLike, n_fingers: int) -> tuple[float, int]:
+    """(CPU s recorded for making fingers 0..n-1 of a set, how many had a recorded time)."""
+    import json
+
+    path = Path(out) / SET_RECORD
+    if not path.exists():
+        return 0.0, 0
+    fingers = json.loads(path.read_text()).get("fingers", {})
+    vals = [fingers.get(str(i), {}).get("cpu_seconds") for i in range(n_fingers)]
+    vals = [v for v in vals if v]
+    return float(sum(vals)), len(vals)
+
+
+def first_fingers(samples: Sequence[Sample], n: int | None) -> list[Sample]:
+    """Samples of the first ``n`` fingers (by finger order); None keeps all."""
+    if n is None:
+        return list(samples)
+    keep = set(_fingers(samples)[:n])
+    return [s for s in samples if s.finger in keep]

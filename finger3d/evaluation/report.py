@@ -50,12 +50,12 @@ def _plt():
     return plt
 
 
-def _save(fig, stem: Path) -> list[Path]:
+def _save(fig, stem: Path, dpi: int = 110) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     out = []
     for ext in ("png", "svg"):
         p = stem.with_suffix(f".{ext}")
-        fig.savefig(p, dpi=130, bbox_inches="tight")
+        fig.savefig(p, dpi=dpi, bbox_inches="tight")
         out.append(p)
     _plt().close(fig)
     return out
@@ -143,7 +143,7 @@ def plot_gallery(items: Sequence[Mapping[str, np.ndarray]], stem: str | os.PathL
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, Path(stem))
+    return _save(fig, Path(stem), dpi=55)
 
 
 # ---------------------------------------------------------------------------- markdown
@@ -212,19 +212,24 @@ def ds1_markdown(res) -> str:
 # ---------------------------------------------------------------------------- the report
 @dataclass
 class ReportConfig:
-    """What ``finger3d report`` runs. Defaults fit ~20 min on 2 cores; ``full`` is larger."""
+    """What ``finger3d report`` runs. Defaults fit 20 min on a quiet 2-core machine (see the
+    report's run-time section for the measured CPU time); ``full`` is larger."""
 
     out: Path
-    n_unsw: int = 10                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
-    n_cl2c: int = 5                  # fingers of the CL2C-like set (x 6 captures + 6 contact)
+    n_unsw: int = 16                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
+    n_cl2c: int = 8                  # fingers of the CL2C-like set (x 6 captures + 6 contact)
     workers: int = 2                 # Dask local worker processes (0: serial)
     scheduler: str | None = None
     data_dir: Path | None = None     # where the synthetic sets live (default OUT/data)
-    sources: tuple[str, ...] = ("pipeline", "oracle", "truth-uv")
+    sources: tuple[str, ...] = ("pipeline", "truth-uv")   # full adds "oracle" (true shape)
     skip: tuple[str, ...] = ()       # any of fvc, unsw, unwarp, cl2c, ds1, recon, gallery
     recon_limit: int = 24            # captures for the reconstruction table
     increase_pairs: int = 400        # genuine pairs for the increase histograms
+    weights: Path | None = None      # network weights of the pipeline source (None: shipped)
     command_line: str = ""
+    full: bool = False
+    budget_s: float = 1200.0         # the run-time goal of the default size (issue 7), s
+    synth_config: Any = None         # finger3d.synth.SynthConfig of the sets (None: defaults)
 
     @classmethod
     def full_size(cls, out: Path, **kw) -> "ReportConfig":
@@ -232,7 +237,20 @@ class ReportConfig:
         kw.setdefault("n_cl2c", 30)
         kw.setdefault("recon_limit", 200)
         kw.setdefault("increase_pairs", 2000)
-        return cls(out=out, **kw)
+        kw.setdefault("sources", ("pipeline", "oracle", "truth-uv"))
+        if kw.get("workers", 2) < 1 and not kw.get("scheduler"):
+            kw["workers"] = 2
+        return cls(out=out, full=True, **kw)
+
+    def pipeline_config(self):
+        """PipelineConfig of the pipeline source (``weights`` swapped in when given)."""
+        import dataclasses
+
+        from ..config import PipelineConfig
+        cfg = PipelineConfig()
+        if self.weights is None:
+            return cfg
+        return dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, weights=Path(self.weights)))
 
 
 @dataclass
@@ -255,6 +273,20 @@ def pipeline_available(config=None) -> tuple[bool, str]:
         return False, f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
 
 
+def weights_info(config=None) -> dict[str, str]:
+    """Path, size and SHA-256 (first 16 hex digits) of the network weights the pipeline uses."""
+    import hashlib
+
+    from ..config import PipelineConfig
+    from ..pipeline import weights_path
+    try:
+        p = Path(weights_path((config or PipelineConfig()).network))
+        h = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        return {"path": str(p), "bytes": str(p.stat().st_size), "sha256_16": h}
+    except Exception as exc:  # noqa: BLE001
+        return {"path": "?", "error": f"{type(exc).__name__}: {exc}"}
+
+
 def _fig(md: _Section, paths: list[Path], out: Path, caption: str) -> None:
     png = [p for p in paths if p.suffix == ".png"][0]
     svg = [p for p in paths if p.suffix == ".svg"][0]
@@ -262,76 +294,263 @@ def _fig(md: _Section, paths: list[Path], out: Path, caption: str) -> None:
            f"*{caption}* ([SVG]({svg.relative_to(out).as_posix()}))", "")
 
 
-def _goal_lines(cl_c, cl_cl) -> list[str]:
-    lines = ["| experiment | method | raw EER % | method EER % | relative reduction | goal | met |",
-             "|---|---|---|---|---|---|---|"]
+# ---------------------------------------------------------------------------- claims and goals
+@dataclass
+class Check:
+    """One claim or goal of issue 7 with what this run measured."""
+
+    what: str
+    source: str
+    measured: str
+    met: bool | None   # None: not decidable here
+
+    @property
+    def verdict(self) -> str:
+        return "–" if self.met is None else ("met" if self.met else "**missed**")
+
+
+def goal_checks(cl_c, cl_cl, source: str) -> list[Check]:
+    """The four EER-reduction goals of issue 7 (all poses, relative to raw)."""
+    out = []
     for name, t in (("CL-C", cl_c), ("CL-CL", cl_cl)):
         for m, goal in GOALS[name].items():
             if m not in t.columns:
                 continue
             raw, v = t.value("all", "raw"), t.value("all", m)
             red = metrics.relative_reduction(raw, v)
-            lines.append(f"| {name} all poses | {m} | {100 * raw:.2f} | {100 * v:.2f} | {100 * red:.0f}% "
-                         f"| >= {100 * goal:.0f}% | {'yes' if red >= goal else 'NO'} |")
+            out.append(Check(f"{name} all poses: EER reduction by {m} >= {100 * goal:.0f}%", source,
+                             f"{100 * raw:.2f}% -> {100 * v:.2f}% ({100 * red:+.0f}%)", red >= goal))
+    return out
+
+
+def _pooled(table, groups: Sequence[str], column: str) -> metrics.Eer:
+    s = table.scored[column]
+    keep = np.array([p.group in groups for p in s.pairs], bool)
+    gen = np.array([p.genuine for p in s.pairs], bool)
+    return metrics.eer(s.scores[keep & gen], s.scores[keep & ~gen])
+
+
+def claim_checks(cl_c, cl_cl, source: str) -> list[Check]:
+    """The directions the paper's tables claim: unwarp below raw (all poses, CL-C and CL-CL);
+    rotate+unwarp the lowest of the four methods on the side poses (CL-C right, CL-C left,
+    CL-CL pose pairs with a side pose)."""
+    out = []
+    for name, t in (("CL-C", cl_c), ("CL-CL", cl_cl)):
+        raw, v = t.value("all", "raw"), t.value("all", "unwarp")
+        out.append(Check(f"{name} all poses: unwarp EER below raw", source,
+                         f"raw {100 * raw:.2f}%, unwarp {100 * v:.2f}%", v < raw))
+    cols = [c for c in ("raw", "unwarp", "rotate", "rotate+unwarp") if c in cl_c.columns]
+    if "rotate+unwarp" not in cols:
+        return out
+    side_cl = [g for g in cl_cl.row_groups if g != "all" and g != "front-front"]
+    for what, table, groups in (("CL-C right pose", cl_c, ["right"]), ("CL-C left pose", cl_c, ["left"]),
+                                ("CL-CL pose pairs with a side pose", cl_cl, side_cl)):
+        e = {c: _pooled(table, groups, c).eer for c in cols}
+        best = min(e.values())
+        ok = e["rotate+unwarp"] <= best and sum(1 for v in e.values() if v == best) == 1
+        out.append(Check(f"{what}: rotate+unwarp lowest EER", source,
+                         ", ".join(f"{c} {100 * v:.2f}%" for c, v in e.items()), ok))
+    return out
+
+
+def checks_markdown(checks: Sequence[Check]) -> list[str]:
+    lines = ["| claim or goal | source | measured | verdict |", "|---|---|---|---|"]
+    lines += [f"| {c.what} | {c.source} | {c.measured} | {c.verdict} |" for c in checks]
     return lines
+
+
+# ---------------------------------------------------------------------------- run-time accounting
+class StageClock:
+    """Wall and CPU seconds of each report stage: CPU of this process and of the Dask workers
+    (``Runner.cpu_seconds``). ``quiet_estimate`` turns them into the wall time the run would
+    take on a quiet machine with the same workers: main-process CPU + worker CPU / workers."""
+
+    def __init__(self, runner) -> None:
+        self.runner = runner
+        self.workers = 0   # worker processes (set once the runner has started)
+        self.stages: dict[str, dict[str, float]] = {}
+
+    def start(self) -> tuple[float, float, float]:
+        own, wk = self.runner.cpu_seconds()
+        return time.perf_counter(), own, wk
+
+    def stop(self, name: str, t0: tuple[float, float, float], extra_cpu: float = 0.0) -> dict[str, float]:
+        own, wk = self.runner.cpu_seconds()
+        d = {"wall_s": time.perf_counter() - t0[0], "cpu_main_s": own - t0[1], "cpu_workers_s": wk - t0[2],
+             "cpu_not_run_s": extra_cpu}
+        self.stages[name] = d
+        return d
+
+    def quiet_estimate(self, include_not_run: bool = True) -> float:
+        """Estimated wall s on a quiet machine (``cpu_not_run_s``: CPU recorded when reused data
+        was made, counted as parallel work)."""
+        n = max(1, self.workers)
+        tot = 0.0
+        for d in self.stages.values():
+            par = d["cpu_workers_s"] + (d["cpu_not_run_s"] if include_not_run else 0.0)
+            tot += d["cpu_main_s"] + par / n
+        return tot
+
+    def totals(self) -> dict[str, float]:
+        keys = ("wall_s", "cpu_main_s", "cpu_workers_s", "cpu_not_run_s")
+        return {k: float(sum(d[k] for d in self.stages.values())) for k in keys}
+
+
+def _eval_cmd(protocol: str, data: Path | None, n: int | None, source: str, weights: Path | None) -> str:
+    parts = ["finger3d eval-match", protocol]
+    if data is not None:
+        parts += ["--data", str(data)]
+    if n is not None:
+        parts += ["--fingers", str(n)]
+    parts += ["--source", source]
+    if weights is not None and source == "pipeline":
+        parts += ["--weights", str(weights)]
+    parts += ["--out", "DIR"]
+    return "`" + " ".join(parts) + "`"
 
 
 def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
     """Run every experiment and write ``cfg.out/report.md`` (+ figures, CSV, JSON)."""
     from ..io import check_writable_dir, write_bytes_atomic, write_json_atomic
+    from ..synth.dataset import finger_seed
     from . import protocols as P
     from . import verification as V
 
     out = check_writable_dir(cfg.out)
     figs = out / "figures"
+    pairs_dir = out / "pairs"
     data = Path(cfg.data_dir) if cfg.data_dir else out / "data"
     t_start = time.perf_counter()
-    timings: dict[str, float] = {}
     sections: list[_Section] = []
+    checks: list[Check] = []
     numbers: dict[str, Any] = {}
+    sets: dict[str, Any] = {}
+    pcfg = cfg.pipeline_config()
 
-    ok_pipe, why = pipeline_available()
+    ok_pipe, why = pipeline_available(pcfg)
     sources: dict[str, Any] = {}
     if "pipeline" in cfg.sources:
         if ok_pipe:
-            sources["pipeline"] = V.PipelineSource()
+            sources["pipeline"] = V.PipelineSource(config=pcfg if cfg.weights else None)
         else:
             log(f"pipeline unavailable ({why}); its rows are skipped")
     if "oracle" in cfg.sources:
         sources["oracle"] = V.OracleSource()
 
-    with V.Runner(cfg.workers, cfg.scheduler) as runner:
+    runner = V.Runner(cfg.workers, cfg.scheduler, pipeline_config=pcfg)
+    clock = StageClock(runner)
+    n_par = 0
+
+    def flush(done: bool) -> Path:
+        """Write report.md + numbers.json with what has run so far (a crash keeps the rest)."""
+        total = time.perf_counter() - t_start
+        tot = clock.totals()
+        quiet = clock.quiet_estimate()
+        size = "full (--full)" if cfg.full else ("default" if (cfg.n_unsw, cfg.n_cl2c) == (ReportConfig.n_unsw,
+                                                                                            ReportConfig.n_cl2c)
+                                                 and not cfg.skip and set(cfg.sources) == set(ReportConfig.sources)
+                                                 else "custom")
+        if size == "default" and done:
+            checks.append(Check(f"default report within {cfg.budget_s / 60:.0f} min on a quiet 2-core machine",
+                                "run time", f"estimated {quiet / 60:.1f} min from {tot['cpu_main_s'] + tot['cpu_workers_s'] + tot['cpu_not_run_s']:.0f} CPU s "
+                                f"({total / 60:.1f} min wall here)", quiet <= cfg.budget_s))
+        write_json_atomic(out / "sets.json", sets)
+        write_json_atomic(out / "numbers.json", {
+            "numbers": numbers, "checks": [dataclass_dict(c) for c in checks], "stages": clock.stages,
+            "total_wall_s": total, "cpu": tot, "quiet_estimate_s": quiet, "workers": n_par,
+            "config": {k: str(v) for k, v in vars(cfg).items()}, "weights": weights_info(pcfg),
+            "sets": sets, "versions": versions()})
+        w = weights_info(pcfg)
+        md = ["# finger3d evaluation report", "", *([] if done else ["**Partial: the run is still going "
+                                                                     "(or stopped); this is what had finished.**", ""]),
+              f"Command: `{cfg.command_line or 'finger3d report --out ' + str(cfg.out)}`  ",
+              f"Size: {size} ({cfg.n_unsw} UNSW-like fingers, {cfg.n_cl2c} CL2C-like fingers, "
+              f"{n_par or 'no'} Dask workers)  ",
+              f"Network weights: `{w.get('path')}` (sha256 {w.get('sha256_16', '?')}…)  ",
+              f"Pipeline (network) available: {'yes' if ok_pipe else 'no — ' + why}  ",
+              f"Wall time here: {total / 60:.1f} min; CPU: {tot['cpu_main_s']:.0f} s main process + "
+              f"{tot['cpu_workers_s']:.0f} s workers; estimated on a quiet machine with the same workers: "
+              f"{quiet / 60:.1f} min", "",
+              "Every number below is computed by this run; `numbers.json` holds them all, the score CSVs "
+              "every pair with every method's score, `pairs/` the exact pair lists and `sets.json` the "
+              "synthetic sets' seeds. Each table names the `finger3d eval-match` command that recomputes it "
+              "alone (same pairs, same scores). Scores are NBIS bozorth3 (mindtct minutiae) through "
+              "`finger3d.evaluation.matching`; the paper used VeriFinger 12, so absolute EERs differ; the "
+              "comparisons within a table are what carry over. EERs are linear interpolations of the ROC "
+              "polyline (FVC interval in the JSON). Paper numbers are in brackets. With few fingers each "
+              "EER moves in steps of 1/genuine count: read small differences with care.", "",
+              "## Claims and goals", "", *checks_markdown(checks), ""]
+        for s in sections:
+            md += [f"## {s.title}", "", *s.body]
+        md += ["## Versions", "", "| package | version |", "|---|---|",
+               *[f"| {k} | {v} |" for k, v in versions().items()], "",
+               "## Run time by stage", "",
+               "| stage | wall s | CPU s main | CPU s workers | CPU s of reused data (not run) |", "|---|---|---|---|---|",
+               *[f"| {k} | {d['wall_s']:.1f} | {d['cpu_main_s']:.1f} | {d['cpu_workers_s']:.1f} | "
+                 f"{d['cpu_not_run_s']:.1f} |" for k, d in clock.stages.items()],
+               f"| **total** | {total:.1f} | {tot['cpu_main_s']:.1f} | {tot['cpu_workers_s']:.1f} | "
+               f"{tot['cpu_not_run_s']:.1f} |", "",
+               f"Quiet-machine estimate: main-process CPU + (worker CPU + CPU of reused data) / "
+               f"{max(n_par, 1)} worker(s) = {quiet:.0f} s.", ""]
+        path = write_bytes_atomic(out / "report.md", "\n".join(md).encode())
+        if done:
+            log(f"report written to {path} in {total:.0f} s")
+        return path
+
+    with runner:
+        n_par = clock.workers = runner.parallel
+        own, wk = runner.cpu_seconds()   # start-up: imports (since the process began), Dask workers
+        clock.stages["start-up (imports, Dask workers, weights)"] = {
+            "wall_s": time.perf_counter() - t_start, "cpu_main_s": own, "cpu_workers_s": wk, "cpu_not_run_s": 0.0}
         # ------------------------------------------------------------------ FVC
         if "fvc" not in cfg.skip:
-            t0 = time.perf_counter()
+            t0 = clock.start()
             r = V.fvc_validation()
             g, i = r.scored.select()
             numbers["fvc"] = {"eer": r.eer.eer, "low": r.eer.low, "high": r.eer.high,
-                              "genuine": int(g.size), "impostor": int(i.size)}
+                              "threshold": r.eer.threshold, "genuine": int(g.size), "impostor": int(i.size)}
+            P.write_pairs(pairs_dir / "fvc.csv", r.scored.pairs)
             s = _Section("Matcher validation: NBIS on FVC2002 DB2_B")
             s.add(f"FVC protocol on `assets/real/fvc2002_db2b` (80 images rescaled 569 -> 500 ppi; "
                   f"{g.size} genuine, {i.size} impostor comparisons): **EER {r.eer.percent:.2f}%** "
                   f"(FVC interval {100 * r.eer.low:.2f}-{100 * r.eer.high:.2f}%, threshold "
-                  f"{r.eer.threshold:.1f}). Expected: about 2% (test pins 1-3%).", "")
+                  f"{r.eer.threshold:.1f}). Expected: about 2%. Scores: `fvc_scores.csv`; alone: "
+                  f"`finger3d eval-match fvc`.", "")
             V.save_scores(out / "fvc_scores.csv", V.eer_table("FVC2002 DB2_B", {"bozorth3": r.scored},
                                                               {"all": None}))
+            checks.append(Check("FVC2002 DB2_B EER within 1 point of 2%", "NBIS", f"{r.eer.percent:.2f}%",
+                                abs(r.eer.percent - 2.0) <= 1.0))
             sections.append(s)
-            timings["fvc"] = time.perf_counter() - t0
+            flush(False)
+            clock.stop("fvc validation", t0)
             log(f"FVC EER {r.eer.percent:.2f}%")
 
         # ------------------------------------------------------------------ synthetic sets
         need_unsw = any(k not in cfg.skip for k in ("unsw", "unwarp", "recon", "gallery"))
         unsw_samples = cl2c_samples = None
-        if need_unsw:
-            t0 = time.perf_counter()
-            unsw_samples = P.make_synthetic_set(data / f"unsw_{cfg.n_unsw}", P.UNSW_LAYOUT, cfg.n_unsw, runner)
-            timings["synth unsw"] = time.perf_counter() - t0
-            log(f"UNSW-like set: {len(unsw_samples)} images in {timings['synth unsw']:.0f} s")
-        if "cl2c" not in cfg.skip:
-            t0 = time.perf_counter()
-            cl2c_samples = P.make_synthetic_set(data / f"cl2c_{cfg.n_cl2c}", P.CL2C_LAYOUT, cfg.n_cl2c, runner)
-            timings["synth cl2c"] = time.perf_counter() - t0
-            log(f"CL2C-like set: {len(cl2c_samples)} images in {timings['synth cl2c']:.0f} s")
+        unsw_dir, cl2c_dir = data / "unsw", data / "cl2c"
+        for name, need, folder, layout, n in (("unsw", need_unsw, unsw_dir, P.UNSW_LAYOUT, cfg.n_unsw),
+                                              ("cl2c", "cl2c" not in cfg.skip, cl2c_dir, P.CL2C_LAYOUT,
+                                               cfg.n_cl2c)):
+            if not need:
+                continue
+            before, _ = P.synth_cpu_seconds(folder, n) if folder.exists() else (0.0, 0)
+            t0 = clock.start()
+            smp = P.make_synthetic_set(folder, layout, n, runner, synth_config=cfg.synth_config)
+            after, n_rec = P.synth_cpu_seconds(folder, n)
+            d = clock.stop(f"synthetic {name} set", t0)
+            reused = d["cpu_workers_s"] + d["cpu_main_s"] < 0.5 * max(after, 1e-9)
+            if reused:  # fingers made by an earlier run: count their recorded CPU for the estimate
+                d["cpu_not_run_s"] = after
+            sets[name] = {"folder": str(folder), "fingers": n, "dataset_seed": layout.seed,
+                          "views": list(layout.views), "captures": layout.captures, "contact": layout.contact,
+                          "finger_seeds": [finger_seed(layout.seed, k) for k in range(n)], "images": len(smp), "synth_cpu_s_recorded": after,
+                          "fingers_with_recorded_cpu": n_rec}
+            if name == "unsw":
+                unsw_samples = smp
+            else:
+                cl2c_samples = smp
+            log(f"{name} set: {len(smp)} images ({d['wall_s']:.0f} s)")
 
         # ------------------------------------------------------------------ UNSW-like
         unsw_tables: dict[str, Any] = {}
@@ -342,38 +561,49 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
             if "truth-uv" in cfg.sources:
                 all_srcs["truth-uv"] = V.TruthUvSource()
             for name, src in all_srcs.items():
-                t0 = time.perf_counter()
+                t0 = clock.start()
                 ms = ("raw", "exact") if name == "truth-uv" else methods
                 tp = V.build_templates(unsw_samples, src, ms, runner, progress=log)
                 unsw_templates[name] = tp
-                timings[f"templates unsw {name}"] = time.perf_counter() - t0
+                clock.stop(f"UNSW-like prints + minutiae, {name}", t0)
                 if tp.errors:
                     log(f"{name}: {len(tp.errors)} samples failed, e.g. {next(iter(tp.errors.items()))}")
 
+            pcc, pcl = P.unsw_cl_c_pairs(unsw_samples), P.unsw_cl_cl_pairs(unsw_samples)
+            P.write_pairs(pairs_dir / "unsw_cl_c.csv", pcc)
+            P.write_pairs(pairs_dir / "unsw_cl_cl.csv", pcl)
             s = _Section("Matching on the UNSW-like synthetic set (paper Tables of CL-C and CL-CL EER)")
             n_cl = sum(1 for x in unsw_samples if x.kind == "contactless")
-            s.add(f"{cfg.n_unsw} synthetic fingers (`finger3d.synth`, dataset seed {P.UNSW_SEED}) x 3 poses "
-                  f"(front, right +45 deg, left -45 deg) x 2 captures = {n_cl} contactless photos, plus one "
-                  f"contact print per finger. Pair lists: `unsw_<source>_cl_c_scores.csv`, "
-                  f"`unsw_<source>_cl_cl_scores.csv` (every pair with every method's score). "
-                  f"CL-C: first capture of each pose vs the contact print of every finger; CL-CL: "
-                  f"second capture (probe) vs first capture (reference) of every finger and pose, rows "
-                  f"'probe pose-reference pose'. Rotation of the rotate methods: the roll estimated "
-                  f"from the reconstructed shape (the paper used the known +-45 deg).", "")
+            gcc, icc = P.count(pcc)
+            gcl, icl = P.count(pcl)
+            s.add(f"{cfg.n_unsw} synthetic fingers (`finger3d.synth`, dataset seed {P.UNSW_SEED}, finger "
+                  f"seeds in `sets.json`) x 3 poses (front, right +45 deg, left -45 deg) x 2 captures = "
+                  f"{n_cl} contactless photos, plus one contact print per finger. CL-C: first capture of "
+                  f"each pose vs the contact print of every finger ({gcc} genuine, {icc} impostor pairs); "
+                  f"CL-CL: second capture (probe) vs first capture (reference) of every finger and pose, "
+                  f"rows 'probe pose-reference pose' ({gcl} genuine, {icl} impostor). Pair lists: "
+                  f"`pairs/unsw_cl_c.csv`, `pairs/unsw_cl_cl.csv`; every pair with every method's score: "
+                  f"`unsw_<source>_cl_c_scores.csv`, `unsw_<source>_cl_cl_scores.csv`. Rotation of the "
+                  f"rotate methods: the roll estimated from the reconstructed shape (the paper used the "
+                  f"known +-45 deg).", "")
             for name, tp in unsw_templates.items():
                 if name == "truth-uv" or "unsw" in cfg.skip:
                     continue
-                t0 = time.perf_counter()
+                t0 = clock.start()
                 res = V.unsw_experiment(unsw_samples, tp, V.MATCHING_METHODS, runner)
                 unsw_tables[name] = res
-                timings[f"unsw {name}"] = time.perf_counter() - t0
                 V.save_scores(out / f"unsw_{name}_cl_c_scores.csv", res.cl_c)
                 V.save_scores(out / f"unsw_{name}_cl_cl_scores.csv", res.cl_cl)
-                numbers[f"unsw_{name}"] = {"cl_c": res.cl_c.as_dict(), "cl_cl": res.cl_cl.as_dict()}
-                s.add(f"### Source: {tp.label}", "", f"Contactless-contact EER (%):", "",
-                      markdown_table(res.cl_c, PAPER_CL_C), "", "Contactless-contactless EER (%):", "",
-                      markdown_table(res.cl_cl, PAPER_CL_CL), "", "Goals (issue 7) on this source:", "",
-                      *_goal_lines(res.cl_c, res.cl_cl), "")
+                numbers[f"unsw_{name}"] = {"cl_c": res.cl_c.as_dict(), "cl_cl": res.cl_cl.as_dict(),
+                                           "failed_samples": tp.errors}
+                ck = claim_checks(res.cl_c, res.cl_cl, tp.label) + goal_checks(res.cl_c, res.cl_cl, tp.label)
+                checks.extend(ck)
+                s.add(f"### Source: {tp.label}", "",
+                      f"Alone: {_eval_cmd('unsw', unsw_dir, cfg.n_unsw, name, cfg.weights)}. "
+                      f"Failed samples (their pairs score 0): {len(tp.errors)}.", "",
+                      "Contactless-contact EER (%):", "", markdown_table(res.cl_c, PAPER_CL_C), "",
+                      "Contactless-contactless EER (%):", "", markdown_table(res.cl_cl, PAPER_CL_CL), "",
+                      "Claims and goals (issue 7) on this source:", "", *checks_markdown(ck), "")
                 for key, table in (("cl_c", res.cl_c), ("cl_cl", res.cl_cl)):
                     paths = plot_roc_det(table, "all", figs / f"unsw_{name}_{key}_all",
                                          f"{table.title}, {tp.label}")
@@ -389,12 +619,19 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                     paths = plot_increase(incs, figs / f"unsw_{name}_increase",
                                           f"Increase after unwarping (ellipsoidal vs raw), {tp.label}")
                     _fig(s, paths, out, f"Histograms of the increase of mated minutiae pairs and of "
-                                        f"scores after unwarping, genuine pairs, {tp.label}")
+                                        f"scores after unwarping, genuine pairs (at most {cfg.increase_pairs}, "
+                                        f"seed 0), {tp.label}")
                     numbers[f"increase_{name}"] = {k: {"mean_score": float(np.mean(v.score_delta)),
                                                        "mean_mated": float(np.mean(v.mated_delta)),
                                                        "fraction_score_up": v.fraction_increased,
                                                        "n": int(v.score_delta.size)} for k, v in incs.items()}
+                    s.add("Increase over raw, genuine pairs: " + "; ".join(
+                        f"{k}: score {np.mean(v.score_delta):+.1f} on average, up in "
+                        f"{100 * v.fraction_increased:.0f}% of {v.score_delta.size}; mated pairs "
+                        f"{np.mean(v.mated_delta):+.1f}" for k, v in incs.items()) + ".", "")
+                clock.stop(f"UNSW-like scoring + figures, {name}", t0)
             if "truth-uv" in unsw_templates and "unsw" not in cfg.skip:
+                t0 = clock.start()
                 res = V.unsw_experiment(unsw_samples, unsw_templates["truth-uv"], ("raw", "exact"), runner)
                 V.save_scores(out / "unsw_truth-uv_cl_c_scores.csv", res.cl_c)
                 V.save_scores(out / "unsw_truth-uv_cl_cl_scores.csv", res.cl_cl)
@@ -402,25 +639,35 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                 s.add("### Reference: exact unwarp from the truth `uv` map (no project code)", "",
                       "'raw' here is the photo resized to 500 ppi at the pad (no preprocessing); "
                       "'exact' resamples it into master-print coordinates. An upper bound for any "
-                      "unwarping of these photos.", "", "CL-C EER (%):", "", markdown_table(res.cl_c), "",
+                      f"unwarping of these photos. Alone: {_eval_cmd('unsw', unsw_dir, cfg.n_unsw, 'truth-uv', None)}.",
+                      "", "CL-C EER (%):", "", markdown_table(res.cl_c), "",
                       "CL-CL EER (%):", "", markdown_table(res.cl_cl), "")
+                clock.stop("UNSW-like scoring, truth-uv", t0)
             sections.append(s)
+            flush(False)
 
         # ------------------------------------------------------------------ unwarp comparison
         if unsw_templates and "unwarp" not in cfg.skip:
+            t0 = clock.start()
             s = _Section("Comparison of unwarping algorithms (paper Table of unwarping algorithms)")
-            s.add("Same UNSW-like set and pairs (all poses pooled). Time: mean unwarp time per image "
-                  "(the unwarp step only, s, on this machine's shared CPU; the paper: MATLAB).", "")
+            s.add("Same UNSW-like set and pairs (all poses pooled). Time: mean time of the unwarp step "
+                  "per contactless image on this machine (wall s, and CPU s of the process; the paper: "
+                  "MATLAB).", "")
             for name, tp in unsw_templates.items():
                 if name == "truth-uv":
                     continue
-                res = V.unwarp_comparison(unsw_samples, tp, V.UNWARP_METHODS, runner)
+                res = V.unwarp_comparison(unsw_samples, tp, V.UNWARP_METHODS, runner, reuse=unsw_tables.get(name))
                 V.save_scores(out / f"unwarp_{name}_scores.csv", res.table)
-                numbers[f"unwarp_{name}"] = {"eer": res.table.as_dict(), "seconds": res.seconds_per_image}
-                s.add(f"### Source: {tp.label}", "", markdown_table(res.table, PAPER_UNWARP), "",
+                numbers[f"unwarp_{name}"] = {"eer": res.table.as_dict(), "seconds": res.seconds_per_image,
+                                             "cpu_seconds": res.cpu_per_image}
+                s.add(f"### Source: {tp.label}", "",
+                      f"Alone: {_eval_cmd('unwarp', unsw_dir, cfg.n_unsw, name, cfg.weights)}.", "",
+                      markdown_table(res.table, PAPER_UNWARP), "",
                       "| time per image (s) | " + " | ".join(res.table.columns) + " |",
                       "|" + "---|" * (len(res.table.columns) + 1),
-                      "| ours | " + " | ".join(f"{res.seconds_per_image[c]:.2f}" for c in res.table.columns) + " |",
+                      "| ours, wall | " + " | ".join(f"{res.seconds_per_image[c]:.3f}" for c in res.table.columns) + " |",
+                      "| ours, CPU | " + " | ".join(f"{res.cpu_per_image.get(c, float('nan')):.3f}"
+                                                  for c in res.table.columns) + " |",
                       "| paper | " + " | ".join("–" if PAPER_UNWARP_SECONDS.get(c) is None
                                                  else f"{PAPER_UNWARP_SECONDS[c]:.2f}" for c in res.table.columns)
                       + " |", "")
@@ -428,105 +675,123 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                     paths = plot_roc_det(res.table, row, figs / f"unwarp_{name}_{row}")
                     _fig(s, paths, out, f"ROC and DET by unwarping algorithm, {row}, {tp.label}")
             sections.append(s)
+            flush(False)
+            clock.stop("unwarp comparison", t0)
 
         # ------------------------------------------------------------------ CL2C-like
         if cl2c_samples is not None:
-            t0 = time.perf_counter()
+            pcc, pcl = P.cl2c_pairs(cl2c_samples)
+            P.write_pairs(pairs_dir / "cl2c_cl_c.csv", pcc)
+            P.write_pairs(pairs_dir / "cl2c_cl_cl.csv", pcl)
             s = _Section("Matching on the PolyU-CL2C-like synthetic set (paper Table of CL2C EER)")
             s.add(f"{cfg.n_cl2c} fingers (dataset seed {P.CL2C_SEED}) x 6 front captures + 6 contact "
-                  f"prints. CL-C: every capture vs every contact print; CL-CL: every unordered pair "
-                  f"of captures.", "")
+                  f"prints. CL-C: every capture vs every contact print ({P.count(pcc)[0]} genuine, "
+                  f"{P.count(pcc)[1]} impostor); CL-CL: every unordered pair of captures "
+                  f"({P.count(pcl)[0]} genuine, {P.count(pcl)[1]} impostor). Pair lists: "
+                  f"`pairs/cl2c_cl_c.csv`, `pairs/cl2c_cl_cl.csv`; scores: `cl2c_<source>_scores.csv`.", "")
             for name, src in sources.items():
+                t0 = clock.start()
                 tp = V.build_templates(cl2c_samples, src, ("raw", "ellipsoidal"), runner, progress=log)
                 res = V.cl2c_experiment(cl2c_samples, tp, ("raw", "ellipsoidal"), runner)
                 V.save_scores(out / f"cl2c_{name}_scores.csv", res.table)
-                numbers[f"cl2c_{name}"] = res.table.as_dict()
-                s.add(f"### Source: {tp.label}", "", markdown_table(res.table, PAPER_CL2C), "")
+                numbers[f"cl2c_{name}"] = {**res.table.as_dict(), "failed_samples": tp.errors}
+                ck = [Check(f"CL2C-like {row}: unwarp EER below raw", tp.label,
+                            f"raw {100 * res.table.value(row, 'raw'):.2f}%, unwarp "
+                            f"{100 * res.table.value(row, 'unwarp'):.2f}%",
+                            res.table.value(row, "unwarp") < res.table.value(row, "raw"))
+                      for row in ("CL-C", "CL-CL")]
+                checks.extend(ck)
+                s.add(f"### Source: {tp.label}", "",
+                      f"Alone: {_eval_cmd('cl2c', cl2c_dir, cfg.n_cl2c, name, cfg.weights)}. "
+                      f"Failed samples: {len(tp.errors)}.", "",
+                      markdown_table(res.table, PAPER_CL2C), "", *checks_markdown(ck), "")
                 for row in ("CL-C", "CL-CL"):
                     paths = plot_roc_det(res.table, row, figs / f"cl2c_{name}_{row}")
                     _fig(s, paths, out, f"ROC and DET, CL2C-like {row}, {tp.label}")
+                clock.stop(f"CL2C-like, {name}", t0)
             sections.append(s)
-            timings["cl2c"] = time.perf_counter() - t0
+            flush(False)
 
         # ------------------------------------------------------------------ real ds1
         if "ds1" not in cfg.skip:
             s = _Section("Real data: ds1 raw views vs the device's unwrapped print of the other capture")
             if "pipeline" in sources:
-                t0 = time.perf_counter()
+                t0 = clock.start()
                 methods = V.MATCHING_METHODS + ("cylindrical",)
-                res = V.ds1_experiment(V.PipelineSource(contact_scale=V.DS1_SIRE_SCALE), V.DS1_ROOT,
-                                       methods, runner)
+                res = V.ds1_experiment(V.PipelineSource(config=pcfg if cfg.weights else None,
+                                                        contact_scale=V.DS1_SIRE_SCALE), V.DS1_ROOT, methods, runner)
                 V.save_scores(out / "ds1_scores.csv", res.table)
+                P.write_pairs(pairs_dir / "ds1.csv", res.pairs)
                 numbers["ds1"] = {"eer": res.table.as_dict(), "median_genuine": res.median_genuine,
                                   "impostor": res.impostor, "errors": res.templates.errors}
                 s.add(f"{len({p.probe for p in res.pairs})} raw views (views 0 front, 1 and 2 sides; "
                       f"capture 1, downsampled by 2 in assets) of 9 fingers vs the SIRE print of capture 2 "
-                      f"of every finger, SIRE prints resized by 10/9.1 once for the set. "
-                      f"Failed samples (score 0): {len(res.templates.errors)}.", "", ds1_markdown(res), "")
+                      f"of every finger, SIRE prints resized by 10/9.1 once for the set. Pair list: "
+                      f"`pairs/ds1.csv`; scores `ds1_scores.csv`; alone: `finger3d eval-match ds1 --methods "
+                      f"{','.join(methods)}`. Failed samples (score 0): {len(res.templates.errors)}.", "",
+                      ds1_markdown(res), "")
                 up = {c: res.median_genuine["all"][c] > res.median_genuine["all"]["raw"]
                       for c in res.table.columns if c != "raw"}
                 s.add("Unwarping raises the median genuine score over raw: " +
                       ", ".join(f"{c}: {'yes' if v else 'NO'}" for c, v in up.items()), "")
+                checks.append(Check("ds1: unwarp raises the median genuine score over raw (all views)",
+                                    "pipeline (network)", f"raw {res.median_genuine['all']['raw']:.1f}, unwarp "
+                                    f"{res.median_genuine['all']['unwarp']:.1f}", up.get("unwarp")))
                 paths = plot_roc_det(res.table, "all", figs / "ds1_all")
                 _fig(s, paths, out, "ROC and DET, real ds1, all views")
-                timings["ds1"] = time.perf_counter() - t0
+                clock.stop("real ds1", t0)
             else:
                 s.add(f"Not run: the pipeline is unavailable here ({why}). The ds1 photos have no "
                       f"ground truth, so there is no oracle row.", "")
             sections.append(s)
+            flush(False)
 
-    # ---------------------------------------------------------------------- reconstruction table
-    if "recon" not in cfg.skip and unsw_samples is not None:
-        s = _Section("Reconstruction accuracy (network module's `finger3d.evaluation.reconstruction`)")
-        try:
-            from . import reconstruction as R
-            t0 = time.perf_counter()
-            methods = R.default_methods() if ok_pipe else [m for m in R.default_methods() if m.kind != "network"]
-            results = R.evaluate_folder(data / f"unsw_{cfg.n_unsw}", methods, limit=cfg.recon_limit, progress=False,
-                                        log=log)
-            R.write_csv(results, out / "reconstruction.csv")
-            s.add(f"On the first {cfg.recon_limit} captures of the UNSW-like set"
-                  + ("" if ok_pipe else " (network unavailable: baselines only)") + ":", "",
-                  "```", R.format_table(results), "```", "")
-            timings["recon"] = time.perf_counter() - t0
-        except ImportError:
-            s.add("`finger3d.evaluation.reconstruction` is not installed here.", "")
-        except Exception as exc:  # noqa: BLE001 - the report goes on
-            s.add(f"Failed: {type(exc).__name__}: {exc}", "")
-        sections.append(s)
+        # ------------------------------------------------------------------ reconstruction table
+        if "recon" not in cfg.skip and unsw_samples is not None:
+            s = _Section("Reconstruction accuracy (network module's `finger3d.evaluation.reconstruction`)")
+            t0 = clock.start()
+            try:
+                from . import reconstruction as R
+                methods = R.default_methods(weights=str(cfg.weights) if cfg.weights else None) if ok_pipe \
+                    else [m for m in R.default_methods() if m.kind != "network"]
+                limit = min(cfg.recon_limit, sum(1 for x in unsw_samples if x.kind == "contactless"))
+                results = R.evaluate_folder(unsw_dir, methods, limit=limit, progress=False, log=log)
+                R.write_csv(results, out / "reconstruction.csv")
+                s.add(f"On the first {limit} contactless captures of the UNSW-like set"
+                      + ("" if ok_pipe else " (network unavailable: baselines only)")
+                      + f"; per capture: `reconstruction.csv`; alone: `finger3d eval-recon --data {unsw_dir} "
+                        f"--limit {limit}`:", "", "```", R.format_table(results), "```", "")
+            except ImportError:
+                s.add("`finger3d.evaluation.reconstruction` is not installed here.", "")
+            except Exception as exc:  # noqa: BLE001 - the report goes on
+                s.add(f"Failed: {type(exc).__name__}: {exc}", "")
+            clock.stop("reconstruction table", t0)
+            sections.append(s)
+            flush(False)
 
-    # ---------------------------------------------------------------------- gallery
-    if "gallery" not in cfg.skip and unsw_samples is not None:
-        s = _Section("Sample gallery")
-        try:
-            items = gallery_items(unsw_samples, "pipeline" if "pipeline" in sources else "oracle")
-            paths = plot_gallery(items, figs / "gallery", "raw photo, prints by method, depth, depth error")
-            _fig(s, paths, out, "Gallery: a front and a side capture")
-        except Exception as exc:  # noqa: BLE001
-            s.add(f"Failed: {type(exc).__name__}: {exc}", "")
-        sections.append(s)
-
-    total = time.perf_counter() - t_start
-    write_json_atomic(out / "numbers.json", {"numbers": numbers, "timings_s": timings, "total_s": total})
-    md = [f"# finger3d evaluation report", "",
-          f"Command: `{cfg.command_line or 'finger3d report'}`  ", f"Total time: {total:.0f} s  ",
-          f"Pipeline (network) available: {'yes' if ok_pipe else 'no — ' + why}", "",
-          "Scores are NBIS bozorth3 (mindtct minutiae) through `finger3d.evaluation.matching`; the paper "
-          "used VeriFinger 12, so absolute EERs differ; the comparisons within a table are what "
-          "carry over. EERs are linear interpolations of the ROC polyline (FVC interval in the JSON). "
-          "Paper numbers are in brackets. With few fingers each EER moves in steps of 1/genuine "
-          "count: read small differences with care.", ""]
-    for s in sections:
-        md += [f"## {s.title}", "", *s.body]
-    md += ["## Versions", "", "| package | version |", "|---|---|",
-           *[f"| {k} | {v} |" for k, v in versions().items()], "",
-           "## Timings (s)", "", *[f"- {k}: {v:.1f}" for k, v in timings.items()], ""]
-    path = write_bytes_atomic(out / "report.md", "\n".join(md).encode())
-    log(f"report written to {path} in {total:.0f} s")
-    return path
+        # ------------------------------------------------------------------ gallery
+        if "gallery" not in cfg.skip and unsw_samples is not None:
+            s = _Section("Sample gallery")
+            t0 = clock.start()
+            try:
+                items = gallery_items(unsw_samples, "pipeline" if "pipeline" in sources else "oracle",
+                                      config=pcfg if cfg.weights else None)
+                paths = plot_gallery(items, figs / "gallery", "raw photo, prints by method, depth, depth error")
+                _fig(s, paths, out, "Gallery: a front and a side capture")
+            except Exception as exc:  # noqa: BLE001
+                s.add(f"Failed: {type(exc).__name__}: {exc}", "")
+            clock.stop("gallery", t0)
+            sections.append(s)
+            flush(False)
+    return flush(True)
 
 
-def gallery_items(samples, source_name: str = "oracle", n: int = 2) -> list[dict[str, np.ndarray]]:
+def dataclass_dict(obj) -> dict:
+    import dataclasses
+    return dataclasses.asdict(obj)
+
+
+def gallery_items(samples, source_name: str = "oracle", n: int = 2, config=None) -> list[dict[str, np.ndarray]]:
     """Panels for the gallery: the first front and the first right-pose capture."""
     from . import verification as V
     from ..groundtruth import truth_to_preprocessed
@@ -543,7 +808,7 @@ def gallery_items(samples, source_name: str = "oracle", n: int = 2) -> list[dict
         it: dict[str, np.ndarray] = {f"photo ({s.view})": img}
         if source_name == "pipeline":
             import finger3d
-            rec = finger3d.reconstruct(s.image)
+            rec = finger3d.reconstruct(s.image, config)
             for m in ("raw", "ellipsoidal", "rotate", "rotate+unwarp"):
                 it[V.LABELS[m]] = rec.unwarp(m).image
             it["depth (estimated)"] = rec.depth
@@ -559,3 +824,5 @@ def gallery_items(samples, source_name: str = "oracle", n: int = 2) -> list[dict
                 it[V.LABELS[m] + " (oracle)"] = p.image
         items.append(it)
     return items
+
+

@@ -49,11 +49,13 @@ POSE_ROLL_DEG = {"front": 0.0, "right": 45.0, "left": -45.0}
 @dataclass
 class PrintOut:
     """One print of one sample: float32 image in [0, 1] at 500 ppi (white background), its mask
-    (or None = all), and the seconds its unwarp took (0 for contact prints)."""
+    (or None = all), the wall seconds its unwarp took (0 for contact prints) and the CPU seconds
+    of this process during it (NaN: not measured)."""
 
     image: np.ndarray
     mask: np.ndarray | None
     seconds: float
+    cpu_seconds: float = float("nan")
 
 
 def contact_print(sample: Sample, scale: float = 1.0) -> PrintOut:
@@ -79,6 +81,14 @@ def _unwarp_out(res) -> PrintOut:
     return PrintOut(np.asarray(res.image, np.float32), np.asarray(res.mask, bool), float(res.seconds))
 
 
+def _timed(make: Callable[[], Any]) -> PrintOut:
+    """``make()`` (an UnwarpResult) as a PrintOut with the CPU seconds it took."""
+    c0 = time.process_time()
+    out = _unwarp_out(make())
+    out.cpu_seconds = time.process_time() - c0
+    return out
+
+
 @dataclass(frozen=True)
 class PipelineSource:
     """Prints from the project's pipeline: ``finger3d.reconstruct(image, config).unwarp(m)``.
@@ -97,7 +107,7 @@ class PipelineSource:
         import finger3d
 
         rec = finger3d.reconstruct(sample.image, self.config)
-        return {m: _unwarp_out(rec.unwarp(m)) for m in methods}
+        return {m: _timed(lambda: rec.unwarp(m)) for m in methods}
 
 
 @dataclass(frozen=True)
@@ -130,7 +140,7 @@ class OracleSource:
         grad = np.where(mask[None], tp["gradient"], np.nan).astype(np.float32)
         depth = np.where(mask, tp["depth"], np.nan).astype(np.float32)
         start = _apex(depth, mask)
-        return {m: _unwarp_out(unwarp(prep.image, grad, mask, m, cfg.unwarp, depth=depth, start=start))
+        return {m: _timed(lambda: unwarp(prep.image, grad, mask, m, cfg.unwarp, depth=depth, start=start))
                 for m in methods}
 
 
@@ -267,7 +277,9 @@ class SampleResult:
     key: str
     iso: dict[str, bytes] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
+    cpu: dict[str, float] = field(default_factory=dict)
     error: str | None = None
+    cpu_total: float = 0.0   # CPU s of the whole sample (prints + minutiae)
 
 
 def process_sample(sample: Sample, source: Source, methods: Sequence[str]) -> SampleResult:
@@ -279,14 +291,17 @@ def process_sample(sample: Sample, source: Source, methods: Sequence[str]) -> Sa
     except ImportError:  # pragma: no cover
         pass
     out = SampleResult(sample.key)
+    c0 = time.process_time()
     try:
         prints = source(sample, methods)
         for m in methods:
             p = prints[m]
             out.iso[m] = matching.extract(p.image, mask=p.mask).to_iso()
             out.seconds[m] = p.seconds
+            out.cpu[m] = p.cpu_seconds
     except Exception as exc:  # noqa: BLE001 - one bad sample must not stop an experiment
         out.error = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+    out.cpu_total = time.process_time() - c0
     return out
 
 
@@ -298,22 +313,37 @@ class Templates:
     seconds: dict[str, dict[str, float]]
     errors: dict[str, str]
     label: str = ""
+    cpu: dict[str, dict[str, float]] = field(default_factory=dict)
+    cpu_total: float = 0.0   # CPU s of every sample (prints + minutiae), all workers
 
     def seconds_per_image(self, method: str, kind_prefix: str = "contactless/") -> float:
-        """Mean unwarp time of ``method`` over the contactless samples, s."""
+        """Mean unwarp wall time of ``method`` over the contactless samples, s."""
         vals = [v for k, v in self.seconds.get(method, {}).items() if k.startswith(kind_prefix)]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    def cpu_per_image(self, method: str, kind_prefix: str = "contactless/") -> float:
+        """Mean unwarp CPU time of ``method`` over the contactless samples, s (NaN: unknown)."""
+        vals = [v for k, v in self.cpu.get(method, {}).items() if k.startswith(kind_prefix) and np.isfinite(v)]
         return float(np.mean(vals)) if vals else float("nan")
 
 
 class Runner:
-    """Runs tasks serially (``workers=0``) or on Dask (local processes, or ``scheduler``)."""
+    """Runs tasks serially (``workers=0``) or on Dask (local processes, or ``scheduler``).
 
-    def __init__(self, workers: int = 0, scheduler: str | None = None):
+    Local clusters are made like ``finger3d batch`` makes them (one thread per worker process,
+    BLAS limited to one thread, quiet logs); every worker is warmed up with
+    :func:`finger3d.batch.warm_up` (network weights, NBIS) when the runner starts."""
+
+    def __init__(self, workers: int = 0, scheduler: str | None = None, pipeline_config: Any = None):
         self.workers, self.scheduler = workers, scheduler
+        self.pipeline_config = pipeline_config
         self._client = self._cluster = None
 
     def __enter__(self) -> "Runner":
         if self.workers > 0 or self.scheduler:
+            import logging
+            import warnings
+
             from distributed import Client, LocalCluster
 
             for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -321,9 +351,19 @@ class Runner:
             if self.scheduler:
                 self._client = Client(self.scheduler)
             else:
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None)
+                with warnings.catch_warnings():  # "port 8787 in use" when another cluster runs here
+                    warnings.filterwarnings("ignore", message="Port .* is already in use")
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=None, silence_logs=logging.ERROR)
                 self._client = Client(self._cluster)
+            try:
+                from ..batch import warm_up
+                from ..config import PipelineConfig
+                from ..export import ExportOptions
+
+                self._client.run(warm_up, self.pipeline_config or PipelineConfig(), ExportOptions(minutiae=True, nfiq2=False))
+            except Exception:  # noqa: BLE001 - only a warm-up (missing weights are reported per sample)
+                pass
         return self
 
     def __exit__(self, *exc) -> None:
@@ -331,6 +371,23 @@ class Runner:
             self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+    @property
+    def parallel(self) -> int:
+        """Number of worker processes (0: this process)."""
+        if self._client is None:
+            return 0
+        return len(self._client.scheduler_info().get("workers", {})) or self.workers
+
+    def cpu_seconds(self) -> tuple[float, float]:
+        """(CPU s used so far by this process, summed CPU s of the Dask worker processes)."""
+        own = time.process_time()
+        if self._client is None:
+            return own, 0.0
+        try:
+            return own, float(sum(self._client.run(time.process_time).values()))
+        except Exception:  # noqa: BLE001
+            return own, float("nan")
 
     def map(self, fn: Callable, items: Sequence, *args) -> list:
         if self._client is None:
@@ -347,6 +404,7 @@ def build_templates(samples: Sequence[Sample], source: Source, methods: Sequence
     results = runner.map(process_sample, list(samples), source, tuple(methods))
     by_method: dict[str, dict[str, matching.Template]] = {m: {} for m in methods}
     seconds: dict[str, dict[str, float]] = {m: {} for m in methods}
+    cpu: dict[str, dict[str, float]] = {m: {} for m in methods}
     errors = {}
     for r in results:
         if r.error:
@@ -355,10 +413,12 @@ def build_templates(samples: Sequence[Sample], source: Source, methods: Sequence
         for m in methods:
             by_method[m][r.key] = matching.load_iso(r.iso[m])
             seconds[m][r.key] = r.seconds[m]
+            cpu[m][r.key] = r.cpu.get(m, float("nan"))
     if progress:
         progress(f"{len(samples)} samples x {len(methods)} methods in {time.perf_counter() - t0:.1f} s"
                  f" ({len(errors)} failed)")
-    return Templates(by_method, seconds, errors, getattr(source, "label", ""))
+    return Templates(by_method, seconds, errors, getattr(source, "label", ""), cpu,
+                     float(sum(r.cpu_total for r in results)))
 
 
 # ============================================================================ scoring
@@ -502,25 +562,34 @@ def cl2c_experiment(samples: Sequence[Sample], templates: Templates,
 @dataclass
 class UnwarpComparison:
     table: EerTable
-    seconds_per_image: dict[str, float]
+    seconds_per_image: dict[str, float]     # wall s of the unwarp step, mean per contactless image
+    cpu_per_image: dict[str, float] = field(default_factory=dict)  # CPU s of the same
 
 
 def unwarp_comparison(samples: Sequence[Sample], templates: Templates,
-                      methods: Sequence[str] = UNWARP_METHODS, runner: Runner | None = None) -> UnwarpComparison:
-    """Paper Table of unwarping algorithms: CL-C and CL-CL EER (all poses) and time per image."""
+                      methods: Sequence[str] = UNWARP_METHODS, runner: Runner | None = None,
+                      reuse: "UnswResult | None" = None) -> UnwarpComparison:
+    """Paper Table of unwarping algorithms: CL-C and CL-CL EER (all poses) and time per image.
+    Columns already scored by :func:`unsw_experiment` on the same samples (``reuse``) are not
+    scored again."""
     pcc = unsw_cl_c_pairs(samples)
     pcl = unsw_cl_cl_pairs(samples)
     scored = {}
     for m in methods:
-        a = score_pairs(templates.by_method[m], pcc, runner)
-        b = score_pairs(templates.by_method[m], pcl, runner)
+        lab = LABELS.get(m, m)
+        if reuse is not None and lab in reuse.cl_c.scored and reuse.pairs_cl_c == pcc and reuse.pairs_cl_cl == pcl:
+            a, b = reuse.cl_c.scored[lab], reuse.cl_cl.scored[lab]
+        else:
+            a = score_pairs(templates.by_method[m], pcc, runner)
+            b = score_pairs(templates.by_method[m], pcl, runner)
         relabel = [Pair(p.probe, p.reference, p.genuine, "CL-C") for p in a.pairs] + \
                   [Pair(p.probe, p.reference, p.genuine, "CL-CL") for p in b.pairs]
-        scored[LABELS.get(m, m)] = ScoredPairs(relabel, np.concatenate([a.scores, b.scores]))
+        scored[lab] = ScoredPairs(relabel, np.concatenate([a.scores, b.scores]))
     table = eer_table("EER by unwarping algorithm (UNSW-like, all poses)", scored,
                       {"CL-C": ["CL-C"], "CL-CL": ["CL-CL"]})
     secs = {LABELS.get(m, m): templates.seconds_per_image(m) for m in methods}
-    return UnwarpComparison(table, secs)
+    cpu = {LABELS.get(m, m): templates.cpu_per_image(m) for m in methods}
+    return UnwarpComparison(table, secs, cpu)
 
 
 @dataclass
