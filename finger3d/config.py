@@ -78,6 +78,9 @@ class IntegrationConfig:
     start: Literal["min_gradient", "centroid"] = "min_gradient"
     rtol: float = 1e-4                           # least squares: CG relative residual
     maxiter: int = 200                           # least squares: CG iteration cap
+    resolution_divisor: int = 4                  # integrate on a grid this many times coarser
+                                                 # (1 = full resolution); the network's gradient
+                                                 # has no detail below its 8 px cells
 
 
 @dataclass(frozen=True)

@@ -348,19 +348,9 @@ def _nan_outside(arr: np.ndarray, mask: np.ndarray) -> np.ndarray:
 def _run_integration(prep, network, config: IntegrationConfig, name: str | None, timings: dict,
                      cpu: dict | None = None):
     with guarded_stage("integration", name, timings, cpu):
-        from .surface.integrate import integrate
+        from .surface.integrate import integrate_config
 
-        start = _centroid_start(prep.mask) if config.start == "centroid" else None
-        gx, gy = network.gradient[0], network.gradient[1]
-        return integrate(gx, gy, prep.mask, method=config.method, start=start)
-
-
-def _centroid_start(mask: np.ndarray) -> tuple[float, float]:
-    """The in-mask pixel closest to the mask centroid, (x, y) px."""
-    ys, xs = np.nonzero(mask)
-    cx, cy = xs.mean(), ys.mean()
-    i = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
-    return float(xs[i]), float(ys[i])
+        return integrate_config(network.gradient[0], network.gradient[1], prep.mask, config)
 
 
 @contextmanager

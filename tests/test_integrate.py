@@ -95,3 +95,73 @@ def test_benchmark_least_squares_640x480(surf):
         times.append(time.process_time() - t0)
     print(f"least_squares 640x480: median CPU {np.median(times) * 1e3:.1f} ms")
     assert np.median(times) < 1.0
+
+
+# ------------------------------------------------------------------ coarse-grid integration
+
+@pytest.mark.parametrize("k,whole,inner", [(2, 0.02, 0.01), (4, 0.05, 0.02)])
+def test_resolution_divisor_accuracy(surf, k, whole, inner):
+    """Integrating on a k-times coarser grid keeps the conventions (NaN outside, 0 at the fine
+    start point) and stays close to the truth (true gradient of a smooth surface)."""
+    r = integrate(surf.gradient[0], surf.gradient[1], surf.mask, "least_squares",
+                  resolution_divisor=k)
+    assert r.start_xy == find_start_point(surf.gradient[0], surf.gradient[1], surf.mask)
+    assert r.depth[r.start_xy[1], r.start_xy[0]] == 0.0
+    assert np.isnan(r.depth[~surf.mask]).all() and np.isfinite(r.depth[surf.mask]).all()
+    assert r.depth.dtype == np.float32 and r.depth.shape == surf.mask.shape
+    truth = surf.depth - surf.depth[r.start_xy[1], r.start_xy[0]]
+    no_margin = ndi.binary_erosion(surf.mask, iterations=3)
+    assert _rmse(r.depth, truth, surf.mask) < whole
+    assert _rmse(r.depth, truth, no_margin) < inner
+
+
+def test_resolution_divisor_matches_full_resolution_on_smooth_field():
+    """A gradient field without detail below the cell size (like the network's, bilinear from
+    8 px cells, and not integrable): the coarse solution is the full-resolution least-squares
+    solution to a few micrometres over the whole region (second-order extrapolation at the
+    border; slopes up to ~3 as on a finger, not the infinite slope of a silhouette)."""
+    import cv2
+
+    rng = np.random.default_rng(1)
+    s = ellipsoid(300, 240, a=5.0, b=7.0, c=4.0, centre=(120.0, 150.0), r2_max=0.9)
+    noise = [cv2.resize(rng.normal(0, 0.01, (38, 30)).astype(np.float32), (240, 300),
+                        interpolation=cv2.INTER_LINEAR) for _ in range(2)]
+    gx = np.where(s.mask, s.gradient[0] + noise[0], np.nan)
+    gy = np.where(s.mask, s.gradient[1] + noise[1], np.nan)
+    full = integrate(gx, gy, s.mask, "least_squares", rtol=1e-6, maxiter=500)
+    for k, bound in ((2, 0.003), (4, 0.01), (8, 0.03)):     # measured 0.0012, 0.0044, 0.013 mm
+        r = integrate(gx, gy, s.mask, "least_squares", start=full.start_xy, resolution_divisor=k)
+        assert r.start_xy == full.start_xy
+        assert _rmse(r.depth, full.depth, s.mask) < bound, k
+
+
+def test_resolution_divisor_odd_shapes_and_two_path():
+    """Masks touching the frame edge (box not a multiple of k), a given start, two_path."""
+    s = ellipsoid(101, 77, a=2.5, b=3.0, c=2.0, centre=(38.0, 50.0), r2_max=0.9)
+    mask = s.mask & np.isfinite(s.gradient).all(0)
+    for method in ("two_path", "least_squares"):
+        r = integrate(s.gradient[0], s.gradient[1], mask, method, start=(38, 50),
+                      resolution_divisor=4)
+        assert r.start_xy == (38, 50) and r.depth[50, 38] == 0.0
+        assert np.isfinite(r.depth[mask]).all() and np.isnan(r.depth[~mask]).all()
+        truth = s.depth - s.depth[50, 38]
+        inner = ndi.binary_erosion(mask, iterations=3)
+        assert _rmse(r.depth, truth, inner) < 0.05, method
+    with pytest.raises(ValueError):
+        integrate(s.gradient[0], s.gradient[1], mask, "least_squares", start=(0, 0),
+                  resolution_divisor=4)
+
+
+def test_integrate_config_uses_every_field(surf):
+    from finger3d.config import IntegrationConfig
+    from finger3d.surface.integrate import integrate_config
+
+    g = surf.gradient
+    a = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=1))
+    b = integrate(g[0], g[1], surf.mask, "least_squares")
+    np.testing.assert_array_equal(a.depth, b.depth)
+    c = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=4))
+    d = integrate(g[0], g[1], surf.mask, "least_squares", resolution_divisor=4)
+    np.testing.assert_array_equal(c.depth, d.depth)
+    e = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(start="centroid"))
+    assert surf.mask[e.start_xy[1], e.start_xy[0]] and e.depth[e.start_xy[1], e.start_xy[0]] == 0.0

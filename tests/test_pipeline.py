@@ -116,6 +116,23 @@ def test_rerun_runs_only_downstream_stages(rec, config):
     assert r.prep is not rec.prep and r.reused == ()
 
 
+def test_coarse_integration_is_the_default_and_close_to_full_resolution(rec, config):
+    """The pipeline integrates the network's gradient (no detail below its 8 px cells) on a grid
+    ``IntegrationConfig.resolution_divisor`` times coarser; full resolution is one field away
+    and gives nearly the same depth, with the same start point and mask."""
+    assert config.integration.resolution_divisor == 4
+    full_cfg = dataclasses.replace(
+        config, integration=dataclasses.replace(config.integration, resolution_divisor=1))
+    full = rec.rerun(full_cfg)
+    assert full.network is rec.network and full.integration is not rec.integration
+    assert full.start_xy == rec.start_xy
+    np.testing.assert_array_equal(np.isnan(full.depth), np.isnan(rec.depth))
+    x, y = rec.start_xy
+    assert rec.depth[int(y), int(x)] == 0.0
+    d = (rec.depth - full.depth)[rec.mask]
+    assert float(np.sqrt(np.mean(d ** 2))) < 0.02
+
+
 def test_to_input_goes_back_to_the_photo(rec):
     back = rec.to_input(rec.depth)
     assert back.shape == rec.input_shape

@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-baselines", action="store_true",
                    help="skip the ellipse-prior, shape-from-texture and true-gradient rows")
     p.add_argument("--integration", choices=("least_squares", "two_path"), default="least_squares")
+    p.add_argument("--resolution-divisor", type=int, default=None, metavar="K",
+                   help="integrate on a K-times coarser grid (default: the pipeline's, "
+                        "IntegrationConfig.resolution_divisor; 1 = full resolution)")
     p.add_argument("--margin", type=int, default=3, help="border px removed (paper: 3)")
     p.add_argument("--limit", type=int, default=None, help="first N captures only")
     p.add_argument("--csv", type=Path, default=None, help="write per-capture errors here")
@@ -45,19 +48,27 @@ def run(args: argparse.Namespace) -> int:
                               baselines=not args.no_baselines)
     if args.no_ours:
         methods = [m for m in methods if m.name != "ours"]
+    import dataclasses
+
+    from ..config import IntegrationConfig
+
+    icfg = IntegrationConfig()
+    if args.resolution_divisor is not None:
+        icfg = dataclasses.replace(icfg, resolution_divisor=args.resolution_divisor)
     results = []
     if methods:
         results = evaluate_folder(args.data, methods, limit=args.limit,
                                   integration_method=args.integration, margin_px=args.margin,
                                   progress=not args.quiet,
-                                  log=lambda s: print(s, file=sys.stderr))
+                                  log=lambda s: print(s, file=sys.stderr), integration=icfg)
     if args.csv and results:
         write_csv(results, args.csv)
     for extra in args.include:
         results += read_csv(extra)
     order = ["ours", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
     results.sort(key=lambda r: order.index(r.method) if r.method in order else len(order))
-    title = (f"Reconstruction errors on {args.data} ({args.integration} integration, "
+    title = (f"Reconstruction errors on {args.data} ({args.integration} integration, resolution "
+             f"divisor {icfg.resolution_divisor}, "
              f"{args.margin} px margin removed; gradient in mm per preprocessed px)")
     print(format_table(results, title))
     if args.csv:

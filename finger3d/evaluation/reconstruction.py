@@ -23,6 +23,7 @@ No torch import here: the network is only touched through ``GradientEstimator``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -225,8 +226,12 @@ def default_methods(weights: str | None = None, variants: dict[str, str] | None 
 def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None = None,
                     integration_method: str = "least_squares", margin_px: int = DEFAULT_MARGIN_PX,
                     views: Iterable[str] | None = None, progress: bool = True,
-                    log: Callable[[str], None] | None = None) -> list[CaptureErrors]:
-    """Run every method on every contactless capture with truth of a synth folder."""
+                    log: Callable[[str], None] | None = None,
+                    integration: Any = None) -> list[CaptureErrors]:
+    """Run every method on every contactless capture with truth of a synth folder.
+
+    Depth comes from the pipeline's integration (``IntegrationConfig`` defaults, or
+    ``integration`` when given; ``integration_method`` replaces its method)."""
     from tqdm import tqdm
 
     from ..config import IntegrationConfig, PreprocessConfig
@@ -234,7 +239,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
     from ..groundtruth import truth_to_preprocessed
     from ..io import read_image
     from ..preprocess import preprocess
-    from ..surface.integrate import integrate
+    from ..surface.integrate import integrate_config
     from ..groundtruth import load_truth_file
 
     folder = Path(folder)
@@ -247,7 +252,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
     rows = rows[:limit] if limit else rows
     if not rows:
         raise InputNotFoundError("no contactless captures with truth in manifest.csv", folder)
-    icfg = IntegrationConfig(method=integration_method)
+    icfg = dataclasses.replace(integration or IntegrationConfig(), method=integration_method)
     results: list[CaptureErrors] = []
     for r in tqdm(rows, desc="eval", disable=not progress, unit="img"):
         image = read_image(folder / r["image"])
@@ -263,7 +268,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
             t0 = time.perf_counter()
             g, ori, per = m.run(prep, t)
             g = np.where(prep.mask[None], g, np.nan).astype(np.float32)
-            integ = integrate(g[0], g[1], prep.mask & np.isfinite(g).all(0), method=icfg.method)
+            integ = integrate_config(g[0], g[1], prep.mask & np.isfinite(g).all(0), icfg)
             sec = time.perf_counter() - t0
             e = capture_errors(t, g, integ.depth, tuple(integ.start_xy), ori, per,
                                margin_px=margin_px, name=r["image"], view=r["view"], method=m.name)

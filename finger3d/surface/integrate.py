@@ -71,10 +71,11 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
         inner = mask
     gx = np.asarray(gx, np.float32)
     gy = np.asarray(gy, np.float32)
-    mag = gx * gx + gy * gy
-    mag[~inner] = np.inf
-    mag[np.isnan(mag)] = np.inf
-    r, c = np.unravel_index(int(np.argmin(mag)), mag.shape)
+    mag = cv2.multiply(gx, gx)
+    mag += cv2.multiply(gy, gy)
+    cv2.patchNaNs(mag, np.inf)
+    # first minimum in row-major order over the search region (one OpenCV pass)
+    _, _, (c, r), _ = cv2.minMaxLoc(mag, inner.view(np.uint8))
     return int(c), int(r)
 
 
@@ -420,12 +421,18 @@ def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: t
     return z, iters
 
 
-def _work_frame(mask: np.ndarray, coarse_size: int = 1000
+def _work_frame(mask: np.ndarray, coarse_size: int | None = None
                 ) -> tuple[tuple[int, int], tuple[int, int], int]:
-    """Bounding box of ``mask`` padded for the multigrid: (origin y, x), (height, width), levels."""
+    """Bounding box of ``mask`` padded for the multigrid: (origin y, x), (height, width), levels.
+
+    ``coarse_size``: most unknowns of the coarsest (direct-solve) level; None = N^(2/3) / 4 for
+    an N-pixel box, within 250-1000 (the sparse LU costs ~N_c^1.5, each V-cycle ~N).
+    """
     rows = np.flatnonzero(mask.any(1))
     cols = np.flatnonzero(mask.any(0))
     bh, bw = int(rows[-1] + 1 - rows[0]), int(cols[-1] + 1 - cols[0])
+    if coarse_size is None:
+        coarse_size = int(min(1000, max(250, (bh * bw) ** (2 / 3) / 4)))
     n_levels = _n_levels(bh, bw, coarse_size)
     step = 2 ** (n_levels - 1)
     return (int(rows[0]), int(cols[0])), (-(-bh // step) * step, -(-bw // step) * step), n_levels
@@ -448,7 +455,8 @@ def _crop(a: np.ndarray, origin: tuple[int, int], shape: tuple[int, int], fill=0
 
 
 def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method = "least_squares",
-              start: tuple[int, int] | None = None, rtol: float = 1e-4, maxiter: int = 200) -> Integration:
+              start: tuple[int, int] | None = None, rtol: float = 1e-4, maxiter: int = 200,
+              resolution_divisor: int = 1) -> Integration:
     """Integrate a gradient field into depth.
 
     Parameters
@@ -458,6 +466,9 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     method : "two_path" (paper Algorithm 2) or "least_squares" (masked Poisson, multigrid PCG).
     start : (x, y) start pixel; default :func:`find_start_point` (minimum |g|).
     rtol, maxiter : CG stopping rule (relative residual of the normal equations).
+    resolution_divisor : k > 1 integrates on a grid k times coarser (:func:`_integrate_coarse`:
+        block-mean gradient, depth brought back with a second-order interpolation), for a
+        gradient field without detail below k px (the network's is bilinear from 8 px cells).
 
     Returns
     -------
@@ -477,6 +488,8 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     mask = np.asarray(mask, bool)
     if not mask.any():
         raise ValueError("empty mask: nothing to integrate")
+    if int(resolution_divisor) > 1:
+        return _integrate_coarse(gx, gy, mask, method, start, rtol, maxiter, int(resolution_divisor))
     # everything runs in the work frame: the mask's bounding box, padded for the multigrid
     origin, shape, n_levels = _work_frame(mask)
     gxw = _crop(np.asarray(gx), origin, shape)
@@ -509,3 +522,123 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
     view[...] = np.where(m, z, np.nan)[:view.shape[0], :view.shape[1]]
     return Integration(depth, start, method, iters, unreached)
+
+
+def integrate_config(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, config) -> Integration:
+    """:func:`integrate` with an :class:`~finger3d.config.IntegrationConfig` (method, start rule,
+    CG tolerance, resolution divisor): the one call the pipeline and ``eval-recon`` share."""
+    start = _centroid_start(mask) if config.start == "centroid" else None
+    return integrate(gx, gy, mask, method=config.method, start=start, rtol=config.rtol,
+                     maxiter=config.maxiter, resolution_divisor=config.resolution_divisor)
+
+
+def _centroid_start(mask: np.ndarray) -> tuple[int, int]:
+    """The in-mask pixel closest to the mask centroid, (x, y) px."""
+    ys, xs = np.nonzero(mask)
+    cx, cy = xs.mean(), ys.mean()
+    i = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
+    return int(xs[i]), int(ys[i])
+
+
+# ----------------------------------------------------------------------------- coarse grid
+
+
+def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method,
+                      start: tuple[int, int] | None, rtol: float, maxiter: int, k: int
+                      ) -> Integration:
+    """:func:`integrate` on a grid ``k`` times coarser, depth returned at full resolution.
+
+    Coarse cell (i, j) is the k x k block of fine pixels from (k i, k j) of the mask's bounding
+    box, centred on fine pixel c = (k j + (k - 1) / 2, k i + (k - 1) / 2) there. It is in the
+    coarse mask when any of its pixels is (so each fine mask pixel has its own block among its
+    four bilinear neighbours); its gradient is the mean over those pixels, times k (mm per
+    coarse px). Back on the fine grid, with bilinear weights w_c over the masked coarse
+    neighbours c of pixel p, the depth is the trapezoid-corrected weighted mean
+
+        z(p) = sum_c w_c (z_c + (g_c + g_p) . (p - c) / 2) / sum_c w_c
+
+    (g in mm per fine px): exact for quadratic surfaces, smooth, and a second-order
+    extrapolation at the border where some neighbours are outside the coarse mask. The start
+    point is found on the fine gradient; the depth is re-zeroed there. NaN outside the mask.
+    """
+    gx = np.asarray(gx, np.float32)
+    gy = np.asarray(gy, np.float32)
+    m = mask & np.isfinite(gx) & np.isfinite(gy)
+    h, w = mask.shape
+    rows = np.flatnonzero(m.any(1))
+    cols = np.flatnonzero(m.any(0))
+    if not rows.size:
+        raise ValueError("empty mask: nothing to integrate")
+    y0, x0 = int(rows[0]), int(cols[0])
+    hc, wc = -(-(int(rows[-1]) + 1 - y0) // k), -(-(int(cols[-1]) + 1 - x0) // k)
+    shape = (hc * k, wc * k)
+    if y0 + shape[0] <= h and x0 + shape[1] <= w:               # work box, k-aligned
+        box = (slice(y0, y0 + shape[0]), slice(x0, x0 + shape[1]))
+        mb = m[box]
+        fgx = np.where(mb, gx[box], np.float32(0))
+        fgy = np.where(mb, gy[box], np.float32(0))
+    else:
+        mb = _crop(m, (y0, x0), shape, False)
+        fgx = np.where(mb, _crop(gx, (y0, x0), shape), np.float32(0))
+        fgy = np.where(mb, _crop(gy, (y0, x0), shape), np.float32(0))
+    if start is None:   # the same point as on the whole frame (nothing outside is in the mask)
+        sx, sy = find_start_point(fgx, fgy, mb)
+        start = (sx + x0, sy + y0)
+    start = (int(start[0]), int(start[1]))
+    if not (0 <= start[1] < h and 0 <= start[0] < w and m[start[1], start[0]]):
+        raise ValueError(f"start point {start} is outside the mask")
+    down = (wc, hc)
+    count = cv2.resize(mb.view(np.uint8).astype(np.float32), down, interpolation=cv2.INTER_AREA)
+    active = count > 0                                          # any fine pixel of the block
+    a = active.astype(np.float32)
+    inv = np.divide(1.0, count, out=np.zeros_like(count), where=active)
+    cgx = cv2.resize(fgx, down, interpolation=cv2.INTER_AREA) * inv   # block means, mm per fine px
+    cgy = cv2.resize(fgy, down, interpolation=cv2.INTER_AREA) * inv
+    cs = ((start[0] - x0) // k, (start[1] - y0) // k)
+    coarse = integrate(cgx * np.float32(k), cgy * np.float32(k), active, method, start=cs,
+                       rtol=rtol, maxiter=maxiter)
+    # coarse-node terms, coordinates (fine px) relative to the start pixel; 0 off the mask
+    cx = np.arange(wc, dtype=np.float32) * np.float32(k) + np.float32(x0 + 0.5 * (k - 1) - start[0])
+    cy = np.arange(hc, dtype=np.float32)[:, None] * np.float32(k) + np.float32(y0 + 0.5 * (k - 1) - start[1])
+    zc = np.where(active, coarse.depth, np.float32(0)) - 0.5 * (cgx * cx + cgy * cy)
+    up = (shape[1], shape[0])
+
+    def upsample(c: np.ndarray) -> np.ndarray:
+        return cv2.resize(np.ascontiguousarray(c, np.float32), up, interpolation=cv2.INTER_LINEAR)
+
+    px = np.arange(shape[1], dtype=np.float32) + np.float32(x0 - start[0])
+    py = np.arange(shape[0], dtype=np.float32)[:, None] + np.float32(y0 - start[1])
+    # sum_c w_c (z_c - g_c . c / 2) + p . sum_c w_c g_c / 2 (the g_p terms cancel where all four
+    # neighbours are in the coarse mask, inside the outer node centres: sum w_c (p - c) = 0)
+    z = upsample(zc)
+    gsum = upsample(cgx)
+    gsum *= 0.5 * px
+    z += gsum
+    gsum = upsample(cgy)
+    gsum *= 0.5 * py
+    z += gsum
+    wsum = upsample(a)
+    # the rest where a neighbour is off the coarse mask, or beyond the outer node centres
+    # (within (k - 1) / 2 px of the box edge the bilinear weights are clamped to the edge nodes)
+    ext = 0.5 * (k - 1)
+    band_x = (np.arange(shape[1]) < ext) | (np.arange(shape[1]) > shape[1] - 1 - ext)
+    band_y = (np.arange(shape[0]) < ext) | (np.arange(shape[0]) > shape[0] - 1 - ext)
+    border = np.nonzero(mb & ((wsum < np.float32(1 - 1e-5)) | band_y[:, None] | band_x[None, :]))
+    if border[0].size:   # + g_p . (p sum_c w_c - sum_c w_c c) / 2, then / sum_c w_c
+        yb, xb = border
+        qx = ((xb - 0.5 * (k - 1)) / k).astype(np.float32)[None]
+        qy = ((yb - 0.5 * (k - 1)) / k).astype(np.float32)[None]
+
+        def at(c: np.ndarray) -> np.ndarray:
+            return cv2.remap(np.ascontiguousarray(c, np.float32), qx, qy, cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)[0]
+
+        wb = wsum[border]
+        corr = fgx[border] * (px[xb] * wb - at(a * cx)) + fgy[border] * (py[yb, 0] * wb - at(a * cy))
+        z[border] = (z[border] + 0.5 * corr) / wb
+    z -= z[start[1] - y0, start[0] - x0]
+    depth = np.full((h, w), np.nan, np.float32)
+    view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
+    z[~mb] = np.nan
+    view[...] = z[:view.shape[0], :view.shape[1]]
+    return Integration(depth, start, method, coarse.iterations, coarse.unreached)
