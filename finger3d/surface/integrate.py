@@ -267,12 +267,6 @@ class _Level:
                         format="csc")
 
 
-def _restrict(r: np.ndarray) -> np.ndarray:
-    """Sum of 2x2 blocks (transpose of the piecewise-constant prolongation); even shape."""
-    rows = r[0::2] + r[1::2]
-    return rows[:, 0::2] + rows[:, 1::2]
-
-
 def _prolong(e: np.ndarray) -> np.ndarray:
     """Piecewise-constant prolongation: every coarse value to its 2x2 block (nearest 2x upsampling)."""
     return cv2.resize(e, (2 * e.shape[1], 2 * e.shape[0]), interpolation=cv2.INTER_NEAREST)
@@ -297,22 +291,25 @@ class _Multigrid:
         for _ in range(n_levels - 1):
             self.levels.append(self.levels[-1].coarsen(omega))
         self.coarse = spla.splu(self.levels[-1].matrix())
-        # prolongation target masks, pre-scaled by the over-relaxation
-        self.prolong_w = [self.scale * lv.active for lv in self.levels[:-1]]
+        # the restriction is the 2x2 block *mean* (cv2.resize INTER_AREA, one fast pass): the
+        # block sum / 4, so the coarse correction comes back / 4 (the cycle is linear) and the
+        # prolongation weights carry the 4, with the over-relaxation and the target mask
+        self.prolong_w = [np.float32(4.0) * self.scale * lv.active for lv in self.levels[:-1]]
+        self.buffers = [np.empty(lv.shape, np.float32) for lv in self.levels[:-1]]
 
     def _cycle(self, k: int, r: np.ndarray) -> np.ndarray:
         lv = self.levels[k]
         if k == len(self.levels) - 1:
             return self.coarse.solve(r.ravel().astype(np.float64)).astype(np.float32).reshape(lv.shape)
-        x = lv.jacobi * r
-        res = r - lv.apply(x)
-        ec = self._cycle(k + 1, _restrict(res))
-        fine = _prolong(ec)
-        fine *= self.prolong_w[k]
-        x += fine
-        res = r - lv.apply(x, out=res)
-        res *= lv.jacobi
-        x += res
+        h, w = lv.shape
+        x = cv2.multiply(lv.jacobi, r)                     # pre-smoothing (x = 0 before)
+        res = lv.apply(x, out=self.buffers[k])
+        cv2.subtract(r, res, dst=res)
+        ec = self._cycle(k + 1, cv2.resize(res, (w // 2, h // 2), interpolation=cv2.INTER_AREA))
+        cv2.accumulateProduct(_prolong(ec), self.prolong_w[k], x)
+        res = lv.apply(x, out=res)                          # post-smoothing
+        cv2.subtract(r, res, dst=res)
+        cv2.accumulateProduct(res, lv.jacobi, x)
         return x
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
@@ -344,15 +341,14 @@ def _pcg(apply, b: np.ndarray, precond, tol: float, maxiter: int) -> tuple[np.nd
     ap = np.empty_like(b)
     for it in range(1, maxiter + 1):
         apply(p, out=ap)
-        alpha = np.float32(rz / _dot(p, ap))
-        x += alpha * p
-        r -= alpha * ap
+        alpha = rz / _dot(p, ap)
+        cv2.scaleAdd(p, alpha, x, dst=x)                   # x += alpha p (one pass each)
+        cv2.scaleAdd(ap, -alpha, r, dst=r)                 # r -= alpha A p
         if _norm(r) <= tol:
             break
         z = precond(r)
         rz_new = _dot(r, z)
-        p *= np.float32(rz_new / rz)
-        p += z
+        cv2.scaleAdd(p, rz_new / rz, z, dst=p)             # p = z + beta p
         rz = rz_new
     return x, it
 
