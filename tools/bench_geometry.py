@@ -3,11 +3,24 @@
 Usage::
 
     nice -n 10 .venv/bin/python tools/bench_geometry.py [--runs 5] [--samples assets/samples]
-        [--sections timing,synth,sfs,ds1] [--figure docs/figures/ds1_silhouette_depth.png]
+        [--sections timing,pipeline,inversion,synth,sfs,ds1] [--baseline REV]
+        [--figure docs/figures/ds1_silhouette_depth.png]
 
 Every timing is the median of ``--runs`` runs, as CPU time of this process (``time.process_time``,
 one thread: OpenCV is set to one thread) and as wall time; the CPU figure is the one-core cost
-on a shared machine. Accuracy figures:
+on a shared machine. ``--baseline REV`` (e.g. ``HEAD~3``) also loads ``finger3d/unwarp/`` and
+``finger3d/surface/integrate.py`` as they were at that git revision and times them in the same
+loop, run for run interleaved with the current code (a busy machine slows both alike). The
+load average is printed with every timing table. Sections:
+
+* ``timing``: integration and every unwarp on analytic 640x480 surfaces;
+* ``pipeline``: integration (full resolution and the pipeline's ``resolution_divisor``) and the
+  ellipsoidal unwarp on the network's gradient of the ``finger3d bench`` image, and their sum
+  (the "reconstruction + ellipsoidal" goal);
+* ``inversion``: position error of the coarse-grid backward map against the exact inversion
+  (print space) and against the generator's exact unwarp, synthetic samples.
+
+Accuracy figures:
 
 * integration with the *true* gradient: depth RMSE (mm) on the whole mask and without a 3 px
   margin, two_path and least_squares, on a 640x480 analytic ellipsoid and on the synthetic
@@ -59,6 +72,71 @@ def timed(fn, runs: int):
     return float(np.median(cpu)), float(np.median(wall)), out
 
 
+def timed_pair(fns: dict, runs: int) -> dict:
+    """{name: (median CPU s, median wall s, last result)}, the functions run interleaved."""
+    cpu = {k: [] for k in fns}
+    wall = {k: [] for k in fns}
+    out = {}
+    for _ in range(runs):
+        for k, fn in fns.items():
+            c0, w0 = time.process_time(), time.perf_counter()
+            out[k] = fn()
+            cpu[k].append(time.process_time() - c0)
+            wall[k].append(time.perf_counter() - w0)
+    return {k: (float(np.median(cpu[k])), float(np.median(wall[k])), out[k]) for k in fns}
+
+
+BASELINE: dict = {}   # "unwarp", "integrate": modules of --baseline REV (empty: none)
+
+
+def load_baseline(rev: str) -> dict:
+    """finger3d/unwarp/ and finger3d/surface/integrate.py at git revision ``rev``, imported as
+    ``finger3d._baseline_unwarp`` and ``finger3d.surface._baseline_integrate`` (their relative
+    imports resolve to the current finger3d package)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    def show(path: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"],
+                              capture_output=True, text=True, check=True).stdout
+
+    tmp = Path(tempfile.mkdtemp(prefix="finger3d-baseline-"))
+    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", rev,
+                            "finger3d/unwarp/"], capture_output=True, text=True,
+                           check=True).stdout.split()
+    (tmp / "unwarp").mkdir()
+    for n in names:
+        if n.endswith(".py"):
+            (tmp / "unwarp" / Path(n).name).write_text(show(n))
+    (tmp / "integrate.py").write_text(show("finger3d/surface/integrate.py"))
+    import finger3d.surface  # noqa: F401 - parent packages of the baseline modules
+
+    mods = {}
+    for key, name, path, sub in (
+            ("unwarp", "finger3d._baseline_unwarp", tmp / "unwarp" / "__init__.py", [str(tmp / "unwarp")]),
+            ("integrate", "finger3d.surface._baseline_integrate", tmp / "integrate.py", None)):
+        spec = importlib.util.spec_from_file_location(name, path, submodule_search_locations=sub)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+        mods[key] = mod
+    return mods
+
+
+def _load() -> str:
+    la = os.getloadavg()
+    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
+
+
+def _variants(name: str, current, baseline_name: str) -> dict:
+    """{label: fn} of the current function and, with --baseline, the baseline one."""
+    fns = {"current": current}
+    if BASELINE:
+        fns[f"baseline {BASELINE['rev']}"] = getattr(BASELINE[baseline_name], name)
+    return fns
+
+
 def similarity_rms_mm(u, v, ut, vt, valid) -> float:
     from surface_helpers import similarity_rms_mm as f
 
@@ -103,28 +181,124 @@ def rmse(a, b, region) -> float:
 def section_timing(runs: int) -> None:
     from surface_helpers import cylinder, ellipsoid
 
-    print("== timing and integration accuracy, 640x480 analytic ellipsoid (true gradient) ==")
+    print(f"== timing and integration accuracy, 640x480 analytic ellipsoid (true gradient); {_load()} ==")
     s = ellipsoid()
     no_margin = ndi.binary_erosion(s.mask, iterations=3)
     for method in ("two_path", "least_squares"):
-        cpu, wall, r = timed(lambda: integrate(s.gradient[0], s.gradient[1], s.mask, method), runs)
-        truth = s.depth - s.depth[r.start_xy[1], r.start_xy[0]]
-        print(f"integrate {method:14s} whole {rmse(r.depth, truth, s.mask):.5f} mm  "
-              f"no-margin {rmse(r.depth, truth, no_margin):.5f} mm  cpu {cpu * 1e3:.1f} ms  "
-              f"wall {wall * 1e3:.1f} ms  CG iterations {r.iterations}")
+        for k in ((1,) if method == "two_path" else (1, 4)):
+            fns = {lab: (lambda f=f: f(s.gradient[0], s.gradient[1], s.mask, method,
+                                       **({"resolution_divisor": k} if k > 1 else {})))
+                   for lab, f in _variants("integrate", integrate, "integrate").items()
+                   if k == 1 or lab == "current"}
+            for lab, (cpu, wall, r) in timed_pair(fns, runs).items():
+                truth = s.depth - s.depth[r.start_xy[1], r.start_xy[0]]
+                print(f"integrate {method:14s} k={k} [{lab}] whole {rmse(r.depth, truth, s.mask):.5f} mm  "
+                      f"no-margin {rmse(r.depth, truth, no_margin):.5f} mm  cpu {cpu * 1e3:.1f} ms  "
+                      f"wall {wall * 1e3:.1f} ms  CG iterations {r.iterations}")
     c = cylinder()
     img = np.random.default_rng(0).random(c.mask.shape).astype(np.float32)
+    g32 = c.gradient.astype(np.float32)     # the pipeline's gradient is float32
     from finger3d.config import UnwarpConfig
 
     cfg = UnwarpConfig()
     start = (240, 320)
     for method in METHODS:
         n = runs if method != "nonparametric" else max(1, min(runs, 3))
-        cpu, wall, r = timed(lambda: unwarp(img, c.gradient, c.mask, method, cfg, depth=c.depth,
-                                            start=start), n)
-        extra = f"  energy {r.energy_initial:.4f} -> {r.energy:.4f} mm^2" if r.energy is not None else ""
-        print(f"unwarp {method:14s} (cylinder 640x480, maps + remap) cpu {cpu * 1e3:.1f} ms  "
-              f"wall {wall * 1e3:.1f} ms  print {r.image.shape}{extra}")
+        fns = {lab: (lambda f=f: f(img, g32, c.mask, method, cfg, depth=c.depth, start=start))
+               for lab, f in _variants("unwarp", unwarp, "unwarp").items()}
+        for lab, (cpu, wall, r) in timed_pair(fns, n).items():
+            extra = f"  energy {r.energy_initial:.4f} -> {r.energy:.4f} mm^2" if r.energy is not None else ""
+            print(f"unwarp {method:14s} (cylinder 640x480, float32 gradient, maps + remap) [{lab}] "
+                  f"cpu {cpu * 1e3:.1f} ms  wall {wall * 1e3:.1f} ms  print {r.image.shape}{extra}")
+    print(f"({_load()})")
+
+
+def section_pipeline(runs: int) -> None:
+    """Integration + ellipsoidal unwarp on the network's gradient of the ``finger3d bench`` image."""
+    import finger3d
+    from finger3d.commands.bench import default_bench_image
+    from finger3d.config import IntegrationConfig, UnwarpConfig
+
+    rec = finger3d.reconstruct(str(default_bench_image()))
+    g, mask, img = rec.gradient, rec.mask, rec.prep.image
+    k = IntegrationConfig().resolution_divisor
+    print(f"== pipeline arrays: network gradient of {default_bench_image().name}, preprocessed "
+          f"{mask.shape[1]}x{mask.shape[0]} px; {_load()} ==")
+    cfg = UnwarpConfig()
+    full = integrate(g[0], g[1], mask, "least_squares", rtol=1e-7, maxiter=1000)
+    start = full.start_xy
+    fns = {"integrate k=1 [current]": lambda: integrate(g[0], g[1], mask, "least_squares"),
+           f"integrate k={k} [current]": lambda: integrate(g[0], g[1], mask, "least_squares",
+                                                          resolution_divisor=k),
+           "unwarp ellipsoidal [current]": lambda: unwarp(img, g, mask, "ellipsoidal", cfg,
+                                                          start=start)}
+    if BASELINE:
+        rev = BASELINE["rev"]
+        fns[f"integrate k=1 [baseline {rev}]"] = lambda: BASELINE["integrate"].integrate(
+            g[0], g[1], mask, "least_squares")
+        fns[f"unwarp ellipsoidal [baseline {rev}]"] = lambda: BASELINE["unwarp"].unwarp(
+            img, g, mask, "ellipsoidal", cfg, start=start)
+    res = timed_pair(fns, runs)
+    for lab, (cpu, wall, r) in res.items():
+        extra = ""
+        if lab.startswith("integrate"):
+            extra = (f"  CG iterations {r.iterations}, depth RMSE vs converged full-resolution "
+                     f"least squares {rmse(r.depth, full.depth, mask):.4f} mm")
+        print(f"{lab:34s} cpu {cpu * 1e3:6.1f} ms  wall {wall * 1e3:6.1f} ms{extra}")
+    for tag in ["current"] + ([f"baseline {BASELINE['rev']}"] if BASELINE else []):
+        ik = f"integrate k={k} [{tag}]" if tag == "current" else f"integrate k=1 [{tag}]"
+        u = f"unwarp ellipsoidal [{tag}]"
+        print(f"reconstruction + ellipsoidal [{tag}] ({ik.split(' [')[0]}): cpu "
+              f"{(res[ik][0] + res[u][0]) * 1e3:.1f} ms  wall {(res[ik][1] + res[u][1]) * 1e3:.1f} ms "
+              f"(goal 25 ms)")
+    print(f"({_load()})")
+
+
+def section_inversion(folder: Path) -> None:
+    """Coarse-grid backward map vs the exact inversion (step 1 on every source pixel)."""
+    import functools
+
+    import finger3d.unwarp as uw
+    from finger3d.unwarp.maps import invert_separable
+    from surface_helpers import sample_view
+
+    print("== backward-map inversion: defaults vs exact (step 1, every source px) ==")
+
+    def run(img, g, m, method, **kw):
+        uw.invert_separable = functools.partial(invert_separable, **kw)
+        try:
+            return unwarp(img, g, m, method)
+        finally:
+            uw.invert_separable = invert_separable
+
+    def print_space(r) -> np.ndarray:
+        fu = cv2.remap(r.u, r.map_x, r.map_y, cv2.INTER_LINEAR, borderValue=np.nan)
+        fv = cv2.remap(r.v, r.map_x, r.map_y, cv2.INTER_LINEAR, borderValue=np.nan)
+        yy, xx = np.mgrid[:r.map_x.shape[0], :r.map_x.shape[1]]
+        e = np.hypot(fu - xx, fv - yy) * PRINT_PIXEL_MM
+        return e[r.mask & np.isfinite(e)]
+
+    def vs_truth(r, uv) -> float:
+        tu = cv2.remap(uv[0].astype(np.float32), r.map_x, r.map_y, cv2.INTER_LINEAR, borderValue=np.nan)
+        tv = cv2.remap(uv[1].astype(np.float32), r.map_x, r.map_y, cv2.INTER_LINEAR, borderValue=np.nan)
+        yy, xx = np.mgrid[:r.map_x.shape[0], :r.map_x.shape[1]]
+        ok = r.mask & np.isfinite(tu) & np.isfinite(tv)
+        return similarity_rms_mm(xx.astype(np.float32), yy.astype(np.float32), tu, tv, ok)
+
+    for view in ("front", "left", "right"):
+        try:
+            prep, t, valid, _ = sample_view(0, view)
+        except BaseException as exc:  # noqa: BLE001 - pytest.skip outside pytest
+            print(f"  {view}: sample missing ({exc})")
+            continue
+        for method in ("ellipsoidal", "cylindrical"):
+            exact = run(prep.image, t["gradient"], valid, method, step=1, source_step=1)
+            default = unwarp(prep.image, t["gradient"], valid, method)
+            ee, ed = print_space(exact), print_space(default)
+            print(f"  finger 0 {view:5s} {method:12s} print-space error (mm): exact RMS "
+                  f"{np.sqrt(np.mean(ee ** 2)):.4f}, default RMS {np.sqrt(np.mean(ed ** 2)):.4f} "
+                  f"p99 {np.percentile(ed, 99):.4f}; print vs generator's unwarp (similarity RMS "
+                  f"mm): exact {vs_truth(exact, t['uv']):.4f}, default {vs_truth(default, t['uv']):.4f}")
 
 
 def load_samples(folder: Path) -> dict[tuple[str, str], dict[str, tuple[np.ndarray, object]]]:
@@ -381,13 +555,22 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--samples", type=Path, default=ROOT / "assets" / "samples")
     ap.add_argument("--ds1", type=Path, default=ROOT / "assets" / "real" / "ds1" / "raw")
-    ap.add_argument("--sections", default="timing,synth,sfs,ds1")
+    ap.add_argument("--sections", default="timing,synth,sfs,ds1",
+                    help="comma list of timing, pipeline, inversion, synth, sfs, ds1")
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also time finger3d/unwarp and surface/integrate.py of this git revision")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "ds1_silhouette_depth.png")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     sections = set(args.sections.split(","))
+    if args.baseline:
+        BASELINE.update(load_baseline(args.baseline), rev=args.baseline)
     if "timing" in sections:
         section_timing(args.runs)
+    if "pipeline" in sections:
+        section_pipeline(args.runs)
+    if "inversion" in sections:
+        section_inversion(args.samples)
     if "synth" in sections:
         section_synth(args.samples, args.runs)
     if "sfs" in sections:

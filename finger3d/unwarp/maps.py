@@ -161,9 +161,9 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     ``step``-th print pixel (centred samples), from every ``source_step``-th source row and
     column (plus the last), and the maps are then upsampled bilinearly. Against the exact
     inversion (step 1, source_step 1) the defaults move the print-space position of a print
-    pixel by 0.004-0.007 mm RMS (worst at the silhouette), and the print's position error
-    against the generator's exact unwarp (similarity RMS) changes by < 0.006 mm
-    (``tools/bench_geometry.py --sections inversion``). Print pixels beyond the source grid are
+    pixel by 0.006-0.013 mm RMS (p99 0.02-0.04 mm, at the silhouette) on the synthetic samples,
+    and the print's position error against the generator's exact unwarp (similarity RMS,
+    0.17-0.63 mm) changes by < 0.006 mm (``tools/bench_geometry.py --sections inversion``). Print pixels beyond the source grid are
     clamped to its border (the remapped mask, not the maps, says what the print sees).
     """
     h, w = u_px.shape
