@@ -75,6 +75,43 @@ def test_ds1_pairs_use_the_other_capture():
     assert all(p.reference.endswith("/2") and p.probe.endswith("/1") for p in pairs)
 
 
+def _ridge_contrast(p) -> float:
+    """Std of the print minus its Gaussian blur (sigma 4 px, about half a ridge period)."""
+    import cv2
+    return float(np.std((p.image - cv2.GaussianBlur(p.image, (0, 0), 4.0))[p.mask]))
+
+
+def test_ds1_device_prints_are_masked_and_enhanced():
+    """The SIRE prints are dim and flat: as they are, mindtct finds 14-47 minutiae on the prints
+    of fingers 1_2, 1_3, 1_4 and 2_7 (their genuine scores were ~0 whatever the probe); after
+    the print's own CLAHE every one gives the 150 that bozorth3 keeps. Both captures of 1_1 and
+    1_3 have a grey block on their border (median border grey 0.15-0.18) and must still be
+    recognised as device prints (masked)."""
+    from finger3d.evaluation import matching
+
+    s = {x.key: x for x in P.ds1_samples(V.DS1_ROOT)}
+    for key in ("sire/1_2/2", "sire/1_3/2", "sire/1_1/2"):
+        p = V.contact_print(s[key], V.DS1_SIRE_SCALE)
+        assert p.mask is not None and 0.6 < p.mask.mean() < 0.95, key
+        assert len(matching.extract(p.image, mask=p.mask)) >= 120, key
+        flat = V.contact_print(s[key], V.DS1_SIRE_SCALE, device_clahe_clip=None)
+        assert _ridge_contrast(p) > 1.5 * _ridge_contrast(flat), key
+    n_flat = len(matching.extract(flat.image, mask=flat.mask))
+    assert n_flat < 120
+
+
+def test_contact_print_of_a_white_background_print_is_untouched(tmp_path):
+    from finger3d.io import read_image
+
+    img = np.full((200, 160), 1.0, np.float32)
+    img[40:160, 30:130] = 0.5 + 0.3 * np.cos(np.arange(100) * 2 * np.pi / 9)[None, :]
+    path = tmp_path / "c.png"
+    import cv2
+    cv2.imwrite(str(path), (img * 255 + 0.5).astype(np.uint8))
+    p = V.contact_print(P.Sample("k", str(path), "f", 1, "contact", "contact"))
+    assert p.mask is None and np.array_equal(p.image, read_image(path))
+
+
 def test_pairs_csv_roundtrip_and_subsampling_is_seeded(tmp_path):
     pairs = P.unsw_cl_cl_pairs(_fake_unsw(5))
     P.write_pairs(tmp_path / "p.csv", pairs)

@@ -58,9 +58,19 @@ class PrintOut:
     cpu_seconds: float = float("nan")
 
 
-def contact_print(sample: Sample, scale: float = 1.0) -> PrintOut:
+def contact_print(sample: Sample, scale: float = 1.0, device_clahe_clip: float | None = 2.0,
+                  device_clahe_tiles: int = 8) -> PrintOut:
     """A contact (or device-unwrapped) print, resized by ``scale`` to 500 ppi (INTER_AREA when
-    shrinking, linear otherwise)."""
+    shrinking, linear otherwise).
+
+    Device prints (ds1 SIRE: the print on a black background, at least 30% of the image border
+    below grey 0.05) get a mask of the print and, unless ``device_clahe_clip`` is None, CLAHE
+    (clip limit ``device_clahe_clip``, ``device_clahe_tiles`` tiles per side of the print's
+    bounding box), the enhancement the contactless prints get in preprocessing: the SIRE prints
+    are dim and flat (ridge contrast a few grey levels), and mindtct finds 14-47 minutiae on
+    several of them as they are (150 after CLAHE); without it the genuine scores of those
+    fingers are ~0 whatever the probe.
+    """
     import cv2
 
     from ..io import read_image
@@ -71,9 +81,17 @@ def contact_print(sample: Sample, scale: float = 1.0) -> PrintOut:
                          interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
     mask = None
     border = np.concatenate([img[0], img[-1], img[:, 0], img[:, -1]])
-    if np.median(border) < 0.05:  # device prints (ds1 SIRE) have a black background: mask it out
+    if np.mean(border < 0.05) >= 0.3:  # device prints (ds1 SIRE) have a black background: mask it out
         fg = cv2.GaussianBlur(img, (0, 0), 3.0) > 0.03
         mask = cv2.erode(fg.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
+        if device_clahe_clip is not None and mask.any():
+            ys, xs = np.nonzero(mask)
+            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            u8 = (np.clip(img[y0:y1, x0:x1], 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            tiles = int(device_clahe_tiles)
+            clahe = cv2.createCLAHE(clipLimit=float(device_clahe_clip), tileGridSize=(tiles, tiles))
+            img = img.copy()
+            img[y0:y1, x0:x1] = clahe.apply(u8).astype(np.float32) / 255.0
     return PrintOut(img, mask, 0.0)
 
 
