@@ -76,7 +76,8 @@ class IntegrationConfig:
 
     method: Literal["two_path", "least_squares"] = "least_squares"
     start: Literal["min_gradient", "centroid"] = "min_gradient"
-    rtol: float = 1e-4                           # least squares: CG relative residual
+    rtol: float = 1e-3                           # least squares: CG relative residual
+                                                 # (solver error ~0.0002 mm RMS at 1e-3)
     maxiter: int = 200                           # least squares: CG iteration cap
     resolution_divisor: int = 4                  # integrate on a grid this many times coarser
                                                  # (1 = full resolution); the network's gradient

@@ -15,9 +15,13 @@ Two methods:
   trapezoid edge targets g_ij = (g_i + g_j) / 2 over all 4-neighbour edges inside the mask,
   solved by conjugate gradients preconditioned with an aggregation multigrid V-cycle (exact
   Galerkin coarse operators of 2x2 blocks, assembled directly), warm-started from the two-path
-  depth. The additive
-  constant is fixed by a unit penalty on the start pixel, which leaves the least-squares
-  solution unchanged except for that constant (depth exactly 0 at the start point).
+  depth, all in float32 (residuals formed edge by edge, see :func:`_least_squares`). The
+  additive constant is fixed by a unit penalty on the start pixel, which leaves the
+  least-squares solution unchanged except for that constant (depth exactly 0 at the start).
+
+``resolution_divisor=k`` solves either on a grid k times coarser and brings the depth back with
+a second-order interpolation (:func:`_integrate_coarse`): the pipeline's default for the
+network's gradient, which has no detail below its 8 px cells.
 """
 from __future__ import annotations
 
@@ -80,11 +84,17 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
 
 
 def _cumtrapz(g: np.ndarray, axis: int) -> np.ndarray:
-    """Cumulative trapezoid sum along ``axis`` (unit steps), 0 at index 0.
+    """Cumulative trapezoid sum along ``axis`` (unit steps), 0 at index 0 (dtype of g).
 
-    sum_{k=1..i} (g_k + g_{k-1}) / 2 = cumsum(g)_i - (g_i + g_0) / 2: one cumulative sum.
+    sum_{k=1..i} (g_k + g_{k-1}) / 2 = cumsum(g)_i - (g_i + g_0) / 2: one cumulative sum, read
+    off OpenCV's float64 integral image (a difference of two of its rows or columns; several
+    times faster than ``np.cumsum``).
     """
-    out = np.cumsum(g, axis=axis)
+    g = np.ascontiguousarray(g)
+    total = cv2.integral(g, sdepth=cv2.CV_64F)
+    other = total[:-1, 1:] if axis == 1 else total[1:, :-1]
+    out = cv2.subtract(total[1:, 1:], other,
+                       dtype=cv2.CV_32F if g.dtype == np.float32 else cv2.CV_64F)
     out -= 0.5 * g
     out -= 0.5 * (g[:1] if axis == 0 else g[:, :1])
     return out
@@ -166,7 +176,7 @@ def _divergence(fx: np.ndarray, fy: np.ndarray, shape: tuple[int, int], dtype=np
 
 def _edge_targets(gx: np.ndarray, gy: np.ndarray, wx: np.ndarray, wy: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Trapezoid edge targets t = (g_i + g_j) / 2 (float64), 0 on edges outside the mask."""
+    """Trapezoid edge targets t = (g_i + g_j) / 2 (dtype of g), 0 on edges outside the mask."""
     tx = gx[:, :-1] + gx[:, 1:]
     tx *= 0.5 * wx
     ty = gy[:-1, :] + gy[1:, :]
@@ -175,7 +185,6 @@ def _edge_targets(gx: np.ndarray, gy: np.ndarray, wx: np.ndarray, wy: np.ndarray
 
 
 _NEIGHBOURS = -np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], np.float32)   # minus 4-neighbour sum
-_NEIGHBOURS64 = _NEIGHBOURS.astype(np.float64)
 
 
 class _Level:
@@ -234,13 +243,6 @@ class _Level:
         if self.anchor_idx.size:
             out.ravel()[self.anchor_idx] += self.anchor_w * z.ravel()[self.anchor_idx]
         return out
-
-    def residual64(self, b: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """b - A z in float64 (finest level only: unit weights, z = 0 at inactive pixels)."""
-        az = cv2.filter2D(z, -1, _NEIGHBOURS64, borderType=cv2.BORDER_CONSTANT)
-        az += self.diag * z
-        az *= self.active_f
-        return np.subtract(b, az, out=az)
 
     def coarsen(self, omega: float) -> "_Level":
         """Galerkin coarse level of 2x2 aggregates (piecewise-constant transfer; even shape)."""
@@ -377,40 +379,56 @@ def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: t
                    ) -> tuple[np.ndarray, int]:
     """Masked Poisson solve on a work frame whose sides are multiples of 2^(n_levels - 1).
 
-    gx, gy: float64, 0 outside ``mask``; x0: warm start (0 outside the mask) or None.
-    Mixed precision: the residual of the normal equations is formed in float64, the correction
-    is solved in float32 by multigrid PCG, until the float64 residual meets ``rtol``.
-    Returns (depth float64, 0 at every component's anchor, meaningless outside; iterations).
+    gx, gy: 0 outside ``mask`` (float32 used); x0: warm start (0 outside the mask) or None.
+    float32 throughout: the residual of the normal equations is formed edge by edge,
+    r = D^T W (t - D z) - anchor penalties, never as A z (4 z - neighbours would lose the
+    small residual to rounding of the large depth); neighbouring depths differ by far less
+    than themselves, so their float32 difference is exact (Sterbenz) and r is accurate to the
+    rounding of the targets t. The correction is solved by multigrid PCG until the residual
+    meets ``rtol`` relative to |D^T W t|.
+    Returns (depth float32, 0 at every component's anchor, meaningless outside; iterations).
     """
     h, w = mask.shape
     anchors, labels = _anchors(mask, start_yx)
     wx, wy = _edge_weights(mask)
-    b = _divergence(*_edge_targets(gx, gy, wx, wy), mask.shape)
+    tx, ty = _edge_targets(np.asarray(gx, np.float32), np.asarray(gy, np.float32), wx, wy)
+    b = _divergence(tx, ty, mask.shape, np.float32)
     tol = rtol * (_norm(b) or 1.0)
     anchor_idx = np.array([yy * w + xx for yy, xx in anchors], np.int64)
-    fine = _Level(mask, wx, wy, anchor_idx, np.ones(len(anchors), np.float32), 0.8,
-                  unit_weights=True)
-    mg = _Multigrid(fine, n_levels)
-    z = np.zeros((h, w)) if x0 is None else x0
+    anchor_w = np.ones(len(anchors), np.float32)
+    fine = _Level(mask, wx, wy, anchor_idx, anchor_w, 0.8, unit_weights=True)
+    z = np.zeros((h, w), np.float32) if x0 is None else np.asarray(x0, np.float32).copy()
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        ex = z[:, 1:] - z[:, :-1]
+        np.subtract(tx, ex, out=ex)
+        ex *= wx
+        ey = z[1:, :] - z[:-1, :]
+        np.subtract(ty, ey, out=ey)
+        ey *= wy
+        r = _divergence(ex, ey, mask.shape, np.float32)
+        r.ravel()[anchor_idx] -= anchor_w * z.ravel()[anchor_idx]
+        return r
+
     iters = 0
-    r = fine.residual64(b, z)
+    r = residual(z)
+    mg = None
     for _ in range(4):      # refinement rounds; one is the rule, more a float32 safeguard
         if _norm(r) <= tol or iters >= maxiter:
             break
-        r32 = r.astype(np.float32)
-        e, it = _pcg(fine.apply, r32, mg, tol, maxiter - iters)
+        mg = mg or _Multigrid(fine, n_levels)
+        e, it = _pcg(fine.apply, r, mg, tol, maxiter - iters)
         iters += it
         z += e
-        # true residual of the correction, r - A e: e is small, so float32 is exact enough
-        # (error ~1e-7 |r|, far below tol); the float64 residual only for another round
-        if _norm(r32 - fine.apply(e)) <= tol:
+        # residual of the correction, r - A e (e is small: A e in float32 is exact enough)
+        if _norm(r - fine.apply(e)) <= tol:
             break
-        r = fine.residual64(b, z)
+        r = residual(z)
     # exact zero at every component's anchor (CG leaves ~rtol there)
     if labels is None:
         z -= z[start_yx]
     else:
-        offsets = np.zeros(int(labels.max()) + 1)
+        offsets = np.zeros(int(labels.max()) + 1, np.float32)
         for yx in anchors:
             offsets[labels[yx]] = z[yx]
         z -= offsets[labels]
@@ -451,7 +469,7 @@ def _crop(a: np.ndarray, origin: tuple[int, int], shape: tuple[int, int], fill=0
 
 
 def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method = "least_squares",
-              start: tuple[int, int] | None = None, rtol: float = 1e-4, maxiter: int = 200,
+              start: tuple[int, int] | None = None, rtol: float = 1e-3, maxiter: int = 200,
               resolution_divisor: int = 1) -> Integration:
     """Integrate a gradient field into depth.
 
@@ -461,7 +479,10 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     mask : (H, W) bool, the finger region. Non-finite gradient pixels are dropped from it.
     method : "two_path" (paper Algorithm 2) or "least_squares" (masked Poisson, multigrid PCG).
     start : (x, y) start pixel; default :func:`find_start_point` (minimum |g|).
-    rtol, maxiter : CG stopping rule (relative residual of the normal equations).
+    rtol, maxiter : CG stopping rule (relative residual of the normal equations). At 1e-3 the
+        depth is within 0.0002 mm RMS (0.0006 mm max) of the converged solution on the
+        network's gradient of a 640x480 view, ten times below the discretisation error with
+        true gradients (tools/bench_geometry.py); 1e-4 costs 2-3 more iterations for nothing.
     resolution_divisor : k > 1 integrates on a grid k times coarser (:func:`_integrate_coarse`:
         block-mean gradient, depth brought back with a second-order interpolation), for a
         gradient field without detail below k px (the network's is bilinear from 8 px cells).
@@ -490,7 +511,9 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     origin, shape, n_levels = _work_frame(mask)
     gxw = _crop(np.asarray(gx), origin, shape)
     gyw = _crop(np.asarray(gy), origin, shape)
-    m = _crop(mask, origin, shape, False) & np.isfinite(gxw) & np.isfinite(gyw)
+    m = _crop(mask, origin, shape, False)
+    m &= np.isfinite(gxw)
+    m &= np.isfinite(gyw)
     if start is None:   # same point as on the full frame: nothing outside the box is in the mask
         sx, sy = find_start_point(gxw, gyw, m)
         start = (sx + origin[1], sy + origin[0])
@@ -498,21 +521,25 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     sy, sx = start[1] - origin[0], start[0] - origin[1]
     if not (0 <= sy < shape[0] and 0 <= sx < shape[1] and m[sy, sx]):
         raise ValueError(f"start point {start} is outside the mask")
-    gxw, gyw = _masked64(gxw, m), _masked64(gyw, m)
     start_yx = (sy, sx)
-    depth2, reached = _two_path(gxw, gyw, m, (start_yx[1], start_yx[0]))
-    unreached = int(np.count_nonzero(m & ~reached))
     iters = 0
-    if method == "two_path":
+    if method == "two_path":       # float64 sums: the paper's method, exact to ~1e-12 mm
+        gxw, gyw = _masked64(gxw, m), _masked64(gyw, m)
+        depth2, reached = _two_path(gxw, gyw, m, (start_yx[1], start_yx[0]))
+        unreached = int(np.count_nonzero(m & ~reached))
         if unreached:
             ls, _ = _least_squares(gxw, gyw, m, start_yx, np.where(reached, depth2, 0.0),
                                    rtol, maxiter, n_levels)
             fill = m & ~reached
             depth2[fill] = ls[fill]
         z = depth2
-    else:
-        z, iters = _least_squares(gxw, gyw, m, start_yx, np.where(reached, depth2, 0.0),
-                                  rtol, maxiter, n_levels)
+    else:                          # float32 throughout (warm start, residuals, solve)
+        gxw = np.where(m, np.asarray(gxw, np.float32), np.float32(0))
+        gyw = np.where(m, np.asarray(gyw, np.float32), np.float32(0))
+        depth2, reached = _two_path(gxw, gyw, m, (start_yx[1], start_yx[0]))
+        unreached = int(np.count_nonzero(m & ~reached))
+        depth2[~reached] = 0.0
+        z, iters = _least_squares(gxw, gyw, m, start_yx, depth2, rtol, maxiter, n_levels)
     depth = np.full(mask.shape, np.nan, np.float32)
     y0, x0 = origin
     view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
