@@ -339,9 +339,12 @@ def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict,
 
 
 def _nan_outside(arr: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """float32 copy of a (H, W) or (C, H, W) map with NaN outside ``mask``."""
-    out = np.array(arr, dtype=np.float32)
-    out[..., ~mask] = np.nan
+    """float32 (H, W) or (C, H, W) map with NaN outside ``mask`` (in place when ``arr`` already
+    is float32: the estimator's fresh output, no copy)."""
+    out = np.asarray(arr, dtype=np.float32)
+    if not out.flags.writeable:
+        out = out.copy()
+    np.copyto(out, np.float32(np.nan), where=~mask)
     return out
 
 

@@ -125,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     options = export_options_from_args(args)
+    # one thread means one thread for OpenCV too (its pool would otherwise use every core)
+    cv2.setNumThreads(max(1, int(config.network.threads)))
     image_path = args.image or default_bench_image()
     image, _ = load_image(image_path, config.preprocess.max_megapixels)
     load0 = os.getloadavg()
