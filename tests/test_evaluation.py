@@ -217,14 +217,18 @@ def _pipeline_or_skip():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "known miss (issue 7): with the shipped network the ds1 median genuine score over all views "
-    "is raw 7 vs ellipsoidal 3 (view 0: 23 vs 28); the pipeline's real-photo prints score far "
-    "below a hand-made upright+CLAHE baseline (median 84 on view 0), cause not yet found"))
 def test_ds1_unwarp_raises_genuine_scores():
+    """Issue 7 on real photos: the ellipsoidal unwarp raises the median genuine score over raw,
+    on the front view and over all views. It did not (view 0: 23 vs 28, all: 7 vs 3) while the
+    device prints went to mindtct unenhanced (14-47 minutiae on several, genuine ~0 whatever
+    the probe); measured after the fix, shipped weights: view 0 raw 61 -> unwarp 72, all views
+    20 -> 23 (README "Results")."""
     _pipeline_or_skip()
     res = V.ds1_experiment(methods=("raw", "ellipsoidal"))
-    assert res.median_genuine["all"]["unwarp"] > res.median_genuine["all"]["raw"]
+    med = res.median_genuine
+    assert med["view 0"]["unwarp"] > med["view 0"]["raw"]
+    assert med["all"]["unwarp"] > med["all"]["raw"]
+    assert med["view 0"]["raw"] >= 40          # was 23 with the flat device prints
 
 
 # ----------------------------------------------------------------------------- report
