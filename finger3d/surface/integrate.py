@@ -586,29 +586,30 @@ def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: 
     """
     gx = np.asarray(gx, np.float32)
     gy = np.asarray(gy, np.float32)
-    m = mask & np.isfinite(gx) & np.isfinite(gy)
     h, w = mask.shape
-    rows = np.flatnonzero(m.any(1))
-    cols = np.flatnonzero(m.any(0))
-    if not rows.size:
-        raise ValueError("empty mask: nothing to integrate")
+    rows = np.flatnonzero(mask.any(1))       # the box of the mask (non-finite pixels are
+    cols = np.flatnonzero(mask.any(0))       # dropped inside it)
     y0, x0 = int(rows[0]), int(cols[0])
     hc, wc = -(-(int(rows[-1]) + 1 - y0) // k), -(-(int(cols[-1]) + 1 - x0) // k)
     shape = (hc * k, wc * k)
     if y0 + shape[0] <= h and x0 + shape[1] <= w:               # work box, k-aligned
         box = (slice(y0, y0 + shape[0]), slice(x0, x0 + shape[1]))
-        mb = m[box]
-        fgx = np.where(mb, gx[box], np.float32(0))
-        fgy = np.where(mb, gy[box], np.float32(0))
+        bgx, bgy, mb = gx[box], gy[box], mask[box].copy()
     else:
-        mb = _crop(m, (y0, x0), shape, False)
-        fgx = np.where(mb, _crop(gx, (y0, x0), shape), np.float32(0))
-        fgy = np.where(mb, _crop(gy, (y0, x0), shape), np.float32(0))
+        bgx, bgy = _crop(gx, (y0, x0), shape), _crop(gy, (y0, x0), shape)
+        mb = _crop(mask, (y0, x0), shape, False)
+    mb &= np.isfinite(bgx)
+    mb &= np.isfinite(bgy)
+    if not mb.any():
+        raise ValueError("empty mask: nothing to integrate")
+    fgx = np.where(mb, bgx, np.float32(0))
+    fgy = np.where(mb, bgy, np.float32(0))
     if start is None:   # the same point as on the whole frame (nothing outside is in the mask)
         sx, sy = find_start_point(fgx, fgy, mb)
         start = (sx + x0, sy + y0)
     start = (int(start[0]), int(start[1]))
-    if not (0 <= start[1] < h and 0 <= start[0] < w and m[start[1], start[0]]):
+    sy, sx = start[1] - y0, start[0] - x0
+    if not (0 <= sy < shape[0] and 0 <= sx < shape[1] and mb[sy, sx]):
         raise ValueError(f"start point {start} is outside the mask")
     down = (wc, hc)
     count = cv2.resize(mb.view(np.uint8).astype(np.float32), down, interpolation=cv2.INTER_AREA)
@@ -643,10 +644,14 @@ def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: 
     wsum = upsample(a)
     # the rest where a neighbour is off the coarse mask, or beyond the outer node centres
     # (within (k - 1) / 2 px of the box edge the bilinear weights are clamped to the edge nodes)
-    ext = 0.5 * (k - 1)
-    band_x = (np.arange(shape[1]) < ext) | (np.arange(shape[1]) > shape[1] - 1 - ext)
-    band_y = (np.arange(shape[0]) < ext) | (np.arange(shape[0]) > shape[0] - 1 - ext)
-    border = np.nonzero(mb & ((wsum < np.float32(1 - 1e-5)) | band_y[:, None] | band_x[None, :]))
+    sel = wsum < np.float32(1 - 1e-5)
+    ne = k // 2                                   # px before the first / after the last centre
+    sel[:ne] = True
+    sel[-ne:] = True
+    sel[:, :ne] = True
+    sel[:, -ne:] = True
+    sel &= mb
+    border = np.nonzero(sel)
     if border[0].size:   # + g_p . (p sum_c w_c - sum_c w_c c) / 2, then / sum_c w_c
         yb, xb = border
         qx = ((xb - 0.5 * (k - 1)) / k).astype(np.float32)[None]
@@ -659,9 +664,8 @@ def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: 
         wb = wsum[border]
         corr = fgx[border] * (px[xb] * wb - at(a * cx)) + fgy[border] * (py[yb, 0] * wb - at(a * cy))
         z[border] = (z[border] + 0.5 * corr) / wb
-    z -= z[start[1] - y0, start[0] - x0]
+    z -= z[sy, sx]
     depth = np.full((h, w), np.nan, np.float32)
     view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
-    z[~mb] = np.nan
-    view[...] = z[:view.shape[0], :view.shape[1]]
+    np.copyto(view, z[:view.shape[0], :view.shape[1]], where=mb[:view.shape[0], :view.shape[1]])
     return Integration(depth, start, method, coarse.iterations, coarse.unreached)
