@@ -138,7 +138,14 @@ def _work_box(mask: np.ndarray, margin_px: int, start: tuple[int, int] | None
         c0, c1 = min(c0, int(start[0])), max(c1, int(start[0]))
         r0, r1 = min(r0, int(start[1])), max(r1, int(start[1]))
     h, w = mask.shape
-    return max(r0 - pad, 0), min(r1 + 1 + pad, h), max(c0 - pad, 0), min(c1 + 1 + pad, w)
+    y0, y1 = max(r0 - pad, 0), min(r1 + 1 + pad, h)
+    x0, x1 = max(c0 - pad, 0), min(c1 + 1 + pad, w)
+    # an odd number of lines lets the inversion take every 2nd one, last included, by slicing
+    if (y1 - y0) % 2 == 0:
+        y1 = y1 + 1 if y1 < h else (y1 - 1 if y1 - 1 > r1 + 1 else y1)
+    if (x1 - x0) % 2 == 0:
+        x1 = x1 + 1 if x1 < w else (x1 - 1 if x1 - 1 > c1 + 1 else x1)
+    return y0, y1, x0, x1
 
 
 def _full(a: np.ndarray, mask: np.ndarray, shape: tuple[int, int], box) -> np.ndarray:

@@ -172,12 +172,16 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     centre = 0.5 * (step - 1)
     rows = _subsample_index(h, source_step)                          # source rows used
     cols = _subsample_index(w, source_step)                          # source columns used
-    u = np.asarray(u_px, np.float32)[rows]
+    # a grid of every source_step-th line that ends on the last one: slices, y = k * step
+    uniform_rows = (h - 1) % source_step == 0
+    r_sel = slice(None, None, source_step) if uniform_rows else rows
+    c_sel = slice(None, None, source_step) if (w - 1) % source_step == 0 else cols
+    u = np.asarray(u_px, np.float32)[r_sel]
     # the inversion needs non-decreasing lines only (a fold collapses to a tie)
     if not monotone:
         u = np.maximum.accumulate(u, axis=1)
     if source_step > 1:
-        u = u[:, cols]
+        u = u[:, c_sel]
     q = np.arange(wc, dtype=np.float64) * step + centre
     x1 = _interp_lines(u, None, np.broadcast_to(q, (rows.size, wc)),
                        None if source_step == 1 else tuple(cols.tolist())).astype(np.float32)
@@ -189,7 +193,13 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
                              np.float32)                             # (hc, wc) fractional row index
     ccols = np.broadcast_to(np.arange(wc, dtype=np.float32), (hc, wc))
     map_x = _sample(x1, ccols, k)                                    # X1 at (row y, column U)
-    map_y = k if source_step == 1 else np.interp(k, np.arange(rows.size), rows).astype(np.float32)
+    if source_step == 1:
+        map_y = k
+    elif uniform_rows:
+        map_y = k
+        map_y *= np.float32(source_step)
+    else:
+        map_y = np.interp(k, np.arange(rows.size), rows).astype(np.float32)
     if step > 1:
         size = (wc * step, hc * step)
         map_x = cv2.resize(map_x, size, interpolation=cv2.INTER_LINEAR)[:hp, :wp]
@@ -202,15 +212,16 @@ def render(image: np.ndarray, mask: np.ndarray, map_x: np.ndarray, map_y: np.nda
     """Remap the source image and mask into the print (bilinear). Background outside: ``background``.
 
     A print pixel sees the finger where the bilinearly remapped mask is >= 1/2 (the mask is
-    remapped as 8-bit 0/255, half the cost of float).
+    remapped as 8-bit 0/1, half the cost of float).
     """
     img = cv2.remap(np.asarray(image, np.float32), map_x, map_y, cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
-    m8 = cv2.remap(mask.view(np.uint8) * np.uint8(255), map_x, map_y, cv2.INTER_LINEAR,
-                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    outside = m8 < 128
-    np.copyto(img, np.float32(background), where=outside)
-    return img, ~outside
+    # 0/1 bytes remapped in OpenCV's 15-bit fixed point round to 1 exactly where the weights of
+    # the mask pixels sum to >= 1/2: the print mask, already 0/1 (viewed as bool, no pass)
+    seen = cv2.remap(np.asarray(mask, bool).view(np.uint8), map_x, map_y, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
+    np.copyto(img, np.float32(background), where=~seen)
+    return img, seen
 
 
 def flat_grid_mm(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
