@@ -55,6 +55,11 @@ class PreprocessConfig:
     axis_min_width_fraction: float = 0.6         # chords narrower than this x the typical width
                                                  # (the rounded tip) are left out of the line fit
     tip_end_fraction: float = 0.15               # share of the finger length examined at each end
+    axis_ramp_reach: float = 0.15                # chord ends for the yaw fit move out to the end of
+                                                 # the grey ramp beyond the mask, at most this x the
+                                                 # finger width (0 = the mask's own chord ends)
+    axis_ramp_level: float = 0.25                # ramp foot: the first step falling less than this
+                                                 # share of the steepest fall before it
     # output
     margin_px: int = 16                          # padding around the finger in the output frame
     max_megapixels: float = 50.0                 # input size limit

@@ -16,8 +16,10 @@ Steps (every parameter is a field of ``PreprocessConfig``):
 3. *Yaw*: the finger's long axis from the mask moments, refined by a robust least-squares line
    through the mid-points of the chords across the finger (the paper's row mid-points, taken in
    a frame where the finger is already roughly vertical, so any input orientation works; chords
-   cut by the image border or narrowed by the rounded tip are left out); the fingertip is the
-   end that the image border does not cut, or else the narrower (rounded) end.
+   cut by the image border or narrowed by the rounded tip are left out; each chord end is moved
+   out to the foot of the grey ramp beyond the mask, so that a rim lost in shadow on one side
+   does not tilt the line); the fingertip is the end that the image border does not cut, or
+   else the narrower (rounded) end.
 4. *Scale*: the mean ridge period inside a disk covering ``central_disk_fraction`` of the
    finger, centred at its centroid (``central_disk``: the "finger" is the distal part within
    ``distal_length_widths`` widths of the tip, so that a visible joint or second phalanx does
@@ -210,6 +212,15 @@ def segmentation_blur_sigma(image: np.ndarray, config: PreprocessConfig) -> floa
     return float(np.clip(0.5 * p, 1.0, 0.02 * max(h, w) + 1.0))
 
 
+def _segmentation_grey(image: np.ndarray, config: PreprocessConfig) -> np.ndarray | None:
+    """The image blurred like for segmentation (ridges averaged out), for the axis' chord ends;
+    None when ``config.axis_ramp_reach`` is 0."""
+    if config.axis_ramp_reach <= 0:
+        return None
+    sigma = segmentation_blur_sigma(image, config)
+    return cv2.GaussianBlur(image, (0, 0), sigma) if sigma > 0 else image
+
+
 def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndarray, float]:
     """Finger mask (bool, input frame) and the threshold used (grey level in [0, 1]).
 
@@ -272,8 +283,45 @@ def _moments_axis(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, np.array([np.cos(ang), np.sin(ang)])
 
 
+def _ramp_ends(grey, rows: np.ndarray, start: np.ndarray, step: int, reach: int,
+               level: float) -> np.ndarray:
+    """Distance (px, >= 0) from ``start`` (column of a chord end, per row) outwards (``step``
+    -1 = left, +1 = right) to the foot of the falling grey ramp, within ``reach`` px: the first
+    step whose fall is below ``level`` x the steepest fall met so far. Beyond a lit edge that is
+    where the background starts (a background that keeps sloping gently does not count); beyond
+    a rim lost in shadow it is where the dark rim meets the background. All rows at once.
+    ``grey``: an image (indexed at [rows, cols]) or a function (cols, rows) -> grey values
+    (float arrays of one shape) that samples it."""
+    k = np.arange(0, reach + 1)
+    cols = start[:, None] + step * k[None, :]
+    rr = np.broadcast_to(rows[:, None], cols.shape)
+    if callable(grey):
+        prof = grey(cols.astype(np.float32), rr.astype(np.float32))     # (rows, reach + 1)
+    else:
+        prof = grey[rr, np.clip(cols, 0, grey.shape[1] - 1)]
+    fall = prof[:, :-1] - prof[:, 1:]                             # > 0 while still falling
+    steepest = np.maximum.accumulate(np.maximum(fall, 0.0), axis=1)
+    foot = fall < level * steepest
+    foot[:, -1] = True
+    return foot.argmax(axis=1)
+
+
+def _rotated_sampler(image: np.ndarray, rot: np.ndarray):
+    """(x, y) in the frame ``rot`` maps the image into -> bilinear grey of ``image`` there (edge
+    pixels repeated): samples only the points asked for, not a whole rotated copy."""
+    inv = cv2.invertAffineTransform(rot)
+
+    def sample(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        mx = (inv[0, 0] * x + inv[0, 1] * y + inv[0, 2]).astype(np.float32)
+        my = (inv[1, 0] * x + inv[1, 1] * y + inv[1, 2]).astype(np.float32)
+        return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    return sample
+
+
 def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float,
-                     inside_image: np.ndarray | None = None
+                     inside_image: np.ndarray | None = None, grey: np.ndarray | None = None,
+                     ramp_reach: float = 0.0, ramp_level: float = 0.1
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows y, chord mid-points x and widths of every row of a (roughly vertical) finger mask.
 
@@ -291,8 +339,12 @@ def _chord_midpoints(mask_u8: np.ndarray, min_width_fraction: float,
     last = w - 1 - sub[:, ::-1].argmax(axis=1)
     width = (last - first + 1).astype(float)
     keep = width >= min_width_fraction * np.quantile(width, 0.9)
+    if grey is not None and ramp_reach > 0:
+        reach = max(int(round(ramp_reach * float(np.quantile(width, 0.9)))), 1)
+        first = first - _ramp_ends(grey, rows, first, -1, reach, ramp_level)
+        last = last + _ramp_ends(grey, rows, last, 1, reach, ramp_level)
     if inside_image is not None:
-        keep &= inside_image[rows, np.maximum(first - 2, 0)] & inside_image[rows, np.minimum(last + 2, w - 1)]
+        keep &= inside_image[rows, np.clip(first - 2, 0, w - 1)] & inside_image[rows, np.clip(last + 2, 0, w - 1)]
     return rows[keep].astype(float), 0.5 * (first[keep] + last[keep]), width[keep]
 
 
@@ -346,12 +398,18 @@ def _direction_from_yaw(yaw_deg: float) -> np.ndarray:
     return np.array([-np.sin(a), -np.cos(a)])
 
 
-def finger_axis(mask: np.ndarray, config: PreprocessConfig) -> FingerAxis:
+def finger_axis(mask: np.ndarray, config: PreprocessConfig,
+                image: np.ndarray | None = None) -> FingerAxis:
     """Long axis, yaw and fingertip end of a finger mask (input frame).
 
     The axis starts from the mask moments; the mask is rotated so that this axis is vertical and
     a least-squares line x = a y + b is fitted through the row mid-points (paper 3.1); this is
     repeated ``config.yaw_iterations`` times. The tip end is then decided (module doc).
+    ``image`` (the smoothed grey image the mask was segmented from, same frame), when given,
+    moves each chord end outwards to the end of the grey ramp beyond it (``_ramp_ends``): a
+    threshold loses the shaded rim of one side, in a band that widens along the finger where
+    the shading does, which tilts the mid-points; the silhouette is where the grey level stops
+    falling, on the lit and on the shaded side alike.
     """
     m8 = mask.astype(np.uint8)
     h, w = m8.shape
@@ -367,7 +425,11 @@ def finger_axis(mask: np.ndarray, config: PreprocessConfig) -> FingerAxis:
         inside = cv2.warpAffine(np.ones_like(m8), rot, (big, big), flags=cv2.INTER_NEAREST,
                                 borderValue=0)
         inside = cv2.erode(inside, np.ones((3, 3), np.uint8), borderValue=0).astype(bool)
-        ys, xs, widths = _chord_midpoints(rm, config.axis_min_width_fraction, inside)
+        sampler = None
+        if image is not None and config.axis_ramp_reach > 0:
+            sampler = _rotated_sampler(np.asarray(image, np.float32), rot)
+        ys, xs, widths = _chord_midpoints(rm, config.axis_min_width_fraction, inside, sampler,
+                                          config.axis_ramp_reach, config.axis_ramp_level)
         if ys.size < 3:
             break
         width = float(np.median(widths))
@@ -449,6 +511,8 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("margin_px, smoothing_sigma_px and border_smoothing_px must be >= 0")
     if not 0.0 <= c.hysteresis_fraction <= 1.0:
         problems.append("hysteresis_fraction must be in [0, 1]")
+    if not 0.0 <= c.axis_ramp_reach < 1.0 or not 0.0 < c.axis_ramp_level < 1.0:
+        problems.append("axis_ramp_reach must be in [0, 1) and axis_ramp_level in (0, 1)")
     if c.fixed_scale is not None and not 0.05 <= c.fixed_scale <= 20.0:
         problems.append("fixed_scale must be in [0.05, 20] or None")
     if problems:
@@ -499,6 +563,9 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
             else int(round(cfg.border_smoothing_px * f)),
             min_ridge_period_px=max(cfg.min_ridge_period_px * f, 2.0),
             max_ridge_period_px=max(cfg.max_ridge_period_px * f, 4.0))
+        if small_cfg.smoothing_sigma_px is None:   # once: segmentation and the yaw's grey
+            small_cfg = dataclasses.replace(small_cfg,
+                                            smoothing_sigma_px=segmentation_blur_sigma(small, small_cfg))
         mask_small, thr = segment_finger(small, small_cfg)
         # back to full resolution: bilinear on the 0/1 mask, then the 0.5 level (smooth border)
         sx = np.array([[1.0 / fx, 0, 0.5 / fx - 0.5], [0, 1.0 / fy, 0.5 / fy - 0.5]])
@@ -506,6 +573,9 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
                               borderMode=cv2.BORDER_REPLICATE) >= 0.5
     else:
         small_cfg, mask_small, fx, fy = cfg, None, 1.0, 1.0
+        if cfg.smoothing_sigma_px is None:
+            cfg = dataclasses.replace(cfg, smoothing_sigma_px=segmentation_blur_sigma(img, cfg))
+            small_cfg = cfg
         mask, thr = segment_finger(img, cfg)
     area = int(np.count_nonzero(mask))
     if area < cfg.min_finger_area_fraction * h * w or area < 32 * 32:
@@ -531,10 +601,10 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
 
     # 3. yaw and tip
     if mask_small is not None and mask_small.any():
-        axis_small = finger_axis(mask_small, small_cfg)
+        axis_small = finger_axis(mask_small, small_cfg, _segmentation_grey(small, small_cfg))
         axis = _scaled_axis(axis_small, fx, fy)
     else:
-        axis_small, axis = None, finger_axis(mask, cfg)
+        axis_small, axis = None, finger_axis(mask, cfg, _segmentation_grey(img, cfg))
     t3 = time.perf_counter()
     timings["yaw"] = t3 - t2
 

@@ -205,7 +205,8 @@ def test_no_finger(kind):
 @pytest.mark.parametrize("bad", [dict(clahe_clip_limit=0), dict(central_disk_fraction=0),
                                  dict(min_ridge_period_px=50), dict(period_method="hong"),
                                  dict(tip_direction="north"), dict(hysteresis_fraction=2),
-                                 dict(fixed_scale=0.0)])
+                                 dict(fixed_scale=0.0), dict(axis_ramp_reach=-0.1),
+                                 dict(axis_ramp_level=0.0)])
 def test_bad_config(bad):
     with pytest.raises(ConfigError):
         preprocess(made_up_finger(0.0), dataclasses.replace(PreprocessConfig(), **bad))
@@ -313,7 +314,7 @@ def test_ds1_device_print_period():
 
 @pytest.mark.xfail(reason="per finger the period-based scale follows the finger's own ridge period "
                           "(the data notes: +-8%), not the rig's magnification: 2_6 and 1_4 are "
-                          "-10% / +18% by the autocorrelation reference too", strict=False)
+                          "-12% / +21% by the autocorrelation reference too", strict=False)
 def test_ds1_scale_against_nominal(ds1_results):
     err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _, _ in ds1_results.values()])
     assert abs(np.median(err)) < 0.05 and np.all(np.abs(err) < 0.10)
@@ -376,13 +377,46 @@ def test_synthetic_scale(synth_results):
 
 
 def test_synthetic_yaw(synth_results):
-    """End to end (our segmentation). One-sided shading can make the segmented silhouette
-    asymmetric (finger00000 front: IoU 0.91 with the true mask, yaw off by 2.6 deg), so the
-    bound here is 3 deg, with the median under 1 deg; the yaw fit itself is pinned on the true
-    masks below."""
+    """End to end (our segmentation), the goal: within 2 deg of the truth on every view, median
+    under 1 deg. finger00000 front was 2.6 deg off: its right rim is in shadow, darker than the
+    background beside it, and the threshold lost it in a band widening from 14 px near the tip
+    to 45 px at the base, a wedge that tilted the row mid-points; the chord ends for the fit now
+    move out to the foot of the grey ramp (``_ramp_ends``), see the test below."""
     err = np.abs([e for _, _, _, e in synth_results])
-    assert np.all(err < 3.0), err
+    assert np.all(err < 2.0), err
     assert np.median(err) < 1.0, err
+
+
+def test_yaw_chord_ends_at_the_foot_of_the_grey_ramp():
+    """The refinement is what fixes finger00000 front (off: 2.5 deg, on: 0.7 deg)."""
+    rows = [r for r in _sample_rows() if r["image"] == "finger00000_c0_front.png"]
+    if not rows:
+        pytest.skip("assets/samples has no finger00000 front view")
+    import json
+
+    from finger3d.synth.camera import TIP_ANGLES_DEG
+
+    img = read_image(SAMPLES / rows[0]["image"])
+    z = np.load(SAMPLES / rows[0]["truth"])
+    pose = json.loads(str(z["meta_json"].reshape(-1)[0]))["pose"]
+    truth = TIP_ANGLES_DEG[pose["tip_direction"]] + pose["yaw_deg"]
+    on = preprocess(img, PreprocessConfig())
+    off = preprocess(img, PreprocessConfig(axis_ramp_reach=0.0))
+    assert abs(wrap180(on.yaw_deg - truth)) < 1.2
+    assert abs(wrap180(off.yaw_deg - truth)) > 2.0
+
+
+def test_ramp_ends_lit_edge_and_shaded_rim():
+    """Foot of the ramp: past a steep lit edge onto a gently sloping background (not to the end
+    of the slope), and down a long shaded rim to its dark valley (not stopping at a level)."""
+    from finger3d.preprocess import _ramp_ends
+
+    x = np.arange(80, dtype=np.float32)
+    lit = np.where(x < 10, 0.6 - 0.04 * x, 0.2 - 0.001 * (x - 10))       # steep, then gentle
+    rim = np.where(x < 40, 0.3 - 0.005 * x, 0.1 + 0.002 * (x - 40))     # long fall, valley, rise
+    grey = np.stack([lit, rim]).astype(np.float32)
+    d = _ramp_ends(grey, np.array([0, 1]), np.array([0, 0]), 1, 70, 0.25)
+    assert 9 <= d[0] <= 11 and 39 <= d[1] <= 41, d
 
 
 def test_synthetic_yaw_on_true_masks():
