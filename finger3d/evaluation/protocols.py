@@ -233,7 +233,7 @@ def subsample_impostors(pairs: Sequence[Pair], max_per_group: int | None, seed: 
 
 
 # ----------------------------------------------------------------------------- real ds1
-DS1_SIRE_PERIOD_PX = 9.1
+DS1_SIRE_PERIOD_PX = 9.1   # the data notes'; 8.9 px measured in the prints' central disk
 
 
 def ds1_samples(root: str | os.PathLike) -> list[Sample]:

@@ -643,7 +643,10 @@ def genuine_increase(pairs: Sequence[Pair], templates: Templates, method: str,
 
 
 # ============================================================================ real data (ds1)
-#: SIRE prints have a ~9.1 px ridge period; one factor brings the whole set to 10 px (500 ppi)
+#: One factor for the whole set of SIRE prints, 10 / 9.1 (the data notes' period). Measured in
+#: their central disk the period is 8.9 px (autocorrelation; 8.6 px Fourier, see
+#: tests/test_preprocess.py::test_ds1_device_prints_period), but against our period-scaled
+#: probes 10 / 9.1 scored best (view-0 raw medians 54 / 53 / 46 for 10/9.1, 10/8.9, 10/8.63)
 DS1_SIRE_SCALE = 10.0 / 9.1
 
 
