@@ -221,3 +221,53 @@ def _ds1_spreads(key):
         raw.append(period_spread(r0.image, r0.mask))
         ell.append(period_spread(r1.image, r1.mask))
     return raw, ell
+
+
+# ------------------------------------------------------------------ work box and coarse inversion
+
+def test_work_box_is_translation_invariant(cyl):
+    """The arc-length methods run on the mask's padded bounding box: a finger placed anywhere in
+    a larger frame gives the same print, forward map (shifted) and backward map (offset)."""
+    s, img = cyl
+    big_g = np.full((2, 760, 700), np.nan)
+    big_m = np.zeros((760, 700), bool)
+    big_i = np.zeros((760, 700), np.float32)
+    oy, ox = 70, 150
+    big_g[:, oy:oy + 640, ox:ox + 480] = s.gradient
+    big_m[oy:oy + 640, ox:ox + 480] = s.mask
+    big_i[oy:oy + 640, ox:ox + 480] = img
+    for method in ("raw", "ellipsoidal", "cylindrical"):
+        a = unwarp(img, s.gradient, s.mask, method, start=(240, 320))
+        b = unwarp(big_i, big_g, big_m, method, start=(240 + ox, 320 + oy))
+        assert a.image.shape == b.image.shape, method
+        np.testing.assert_array_equal(a.mask, b.mask)
+        np.testing.assert_allclose(a.image[a.mask], b.image[a.mask], atol=1e-5)
+        np.testing.assert_allclose(b.u[oy:oy + 640, ox:ox + 480], a.u, atol=1e-3, equal_nan=True)
+        assert np.isnan(b.u[~big_m]).all() and np.isnan(b.v[~big_m]).all()
+        np.testing.assert_allclose(b.map_x[a.mask] - ox, a.map_x[a.mask], atol=1e-3)
+        np.testing.assert_allclose(b.map_y[a.mask] - oy, a.map_y[a.mask], atol=1e-3)
+
+
+def test_coarse_inversion_matches_exact_inversion(cyl):
+    """The backward map from the coarse grid (every 3rd print px, every 2nd source px) against
+    the exact inversion (every px): source-plane distance, mm, inside the print mask."""
+    import functools
+
+    import finger3d.unwarp as uw
+    from finger3d.unwarp.maps import invert_separable
+
+    s, img = cyl
+    g = s.gradient.astype(np.float32)
+    default = unwarp(img, g, s.mask, "ellipsoidal", start=(240, 320))
+    uw.invert_separable = functools.partial(invert_separable, step=1, source_step=1)
+    try:
+        exact = unwarp(img, g, s.mask, "ellipsoidal", start=(240, 320))
+    finally:
+        uw.invert_separable = invert_separable
+    # inside, away from the print border: where the cut rows end the cylinder, the coarse rows
+    # mix a stretched and a flat row (up to ~0.4 mm there, in the border's 2 px)
+    inner = ndi.binary_erosion(exact.mask, iterations=2)
+    e = np.hypot(default.map_x - exact.map_x, default.map_y - exact.map_y)[inner] * PIXEL_MM
+    assert np.sqrt(np.mean(e ** 2)) < 0.005 and np.percentile(e, 99) < 0.02, (
+        np.sqrt(np.mean(e ** 2)), np.percentile(e, 99))
+    assert (default.mask != exact.mask).mean() < 0.005
