@@ -511,13 +511,16 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
                       window_length_px: int | None = None, window_width_px: int | None = None,
                       min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                       max_period_px: float = DEFAULT_MAX_PERIOD_PX,
-                      return_centres: bool = False):
+                      return_centres: bool = False, smoothing_periods: float = 0.15):
     """Hong, Wan & Jain (1998) ridge period per block from the x-signature.
 
     For each ``block_px`` block (centre inside the mask) an oriented window of
     ``window_length_px`` (across the ridges) x ``window_width_px`` (along them) is sampled
     (one cv2.remap for all blocks); the means along the ridge direction form the x-signature,
-    lightly smoothed; the period is the mean distance between its first and last extremum
+    smoothed by a Gaussian of ``smoothing_periods`` x the window's period (window length / 3.2;
+    0.15 keeps 64% of the fundamental and 17% of its 2nd harmonic: at 0.08 the noise and the
+    harmonic of thin, pored ridges made extra extrema, -13% to -27% on print-like ridges of
+    7-11 px); the period is the mean distance between its first and last extremum
     (maxima and minima separately, sub-pixel by parabola, then averaged). Hong's sizes at
     500 ppi are 32 x 16 px; by default they are scaled with the coarse period (~3.2 x 1.6 periods).
 
@@ -560,7 +563,8 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
                             py.reshape(n, L * W).astype(np.float32), cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REFLECT)
         sig = samples.reshape(n, L, W).mean(axis=2).astype(np.float32)
-        sig = cv2.GaussianBlur(sig, (0, 0), sigmaX=max(0.08 * L / 3.2, 0.6), sigmaY=1e-6)
+        sig = cv2.GaussianBlur(sig, (0, 0), sigmaX=max(smoothing_periods * L / 3.2, 0.6),
+                               sigmaY=1e-6)
         both = np.stack([_extrema_period(sig), _extrema_period(-sig)])
         cnt = np.isfinite(both).sum(axis=0)
         per = np.where(cnt > 0, np.nansum(both, axis=0) / np.maximum(cnt, 1), np.nan)

@@ -202,6 +202,8 @@ def test_period_on_print_like_ridges(period):
     disk = (200, 200, 120)
     assert abs(ridges.mean_ridge_period(img, None, "fourier", region=disk) / period - 1) < 0.02
     assert abs(ridges.autocorrelation_period(img, None, region=disk) / period - 1) < 0.015
+    # Hong's x-signature, smoothed by 0.15 period (was 0.08: -13% at 7 px, -27% at 11 px)
+    assert abs(ridges.mean_ridge_period(img, None, "xsignature", region=disk) / period - 1) < 0.03
 
 
 @pytest.mark.parametrize("period", [7.0, 9.0])
