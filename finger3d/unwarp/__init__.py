@@ -78,7 +78,8 @@ def unwarp(image: np.ndarray, gradient: np.ndarray, mask: np.ndarray, method: st
     # the arc-length methods run on the mask's bounding box (padded by what the print margin
     # and the bilinear remap read), the same maps as on the whole frame, at a fraction of it
     full_shape = mask.shape
-    y0, y1, x0, x1 = _work_box(mask, cfg.output_margin_px, start) if arc else (0, mask.shape[0], 0, mask.shape[1])
+    y0, y1, x0, x1 = (_work_box(mask, cfg.output_margin_px, start) if arc
+                      else (0, mask.shape[0], 0, mask.shape[1]))
     box = (slice(y0, y1), slice(x0, x1))
     gradient = np.asarray(gradient[(slice(None),) + box], np.float32)
     if arc:

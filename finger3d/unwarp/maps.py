@@ -161,10 +161,11 @@ def invert_separable(u_px: np.ndarray, v_px: np.ndarray, print_shape: tuple[int,
     ``step``-th print pixel (centred samples), from every ``source_step``-th source row and
     column (plus the last), and the maps are then upsampled bilinearly. Against the exact
     inversion (step 1, source_step 1) the defaults move the print-space position of a print
-    pixel by 0.006-0.013 mm RMS (p99 0.02-0.04 mm, at the silhouette) on the synthetic samples,
+    pixel by 0.006-0.014 mm RMS (p99 0.02-0.04 mm, at the silhouette) on the synthetic samples,
     and the print's position error against the generator's exact unwarp (similarity RMS,
-    0.17-0.63 mm) changes by < 0.006 mm (``tools/bench_geometry.py --sections inversion``). Print pixels beyond the source grid are
-    clamped to its border (the remapped mask, not the maps, says what the print sees).
+    0.16-0.63 mm) changes by < 0.006 mm (``tools/bench_geometry.py --sections inversion``).
+    Print pixels beyond the source grid are clamped to its border (the remapped mask, not the
+    maps, says what the print sees).
     """
     h, w = u_px.shape
     hp, wp = print_shape
