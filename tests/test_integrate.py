@@ -165,3 +165,20 @@ def test_integrate_config_uses_every_field(surf):
     np.testing.assert_array_equal(c.depth, d.depth)
     e = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(start="centroid"))
     assert surf.mask[e.start_xy[1], e.start_xy[0]] and e.depth[e.start_xy[1], e.start_xy[0]] == 0.0
+
+
+def test_start_point_is_the_apex_despite_a_spurious_zero_of_a_noisy_gradient():
+    """A noisy estimate crossing zero at one pixel far from the apex must not move the start
+    point there (smooth_px), while the paper's single-pixel minimum (smooth_px=0) goes there."""
+    yy, xx = np.mgrid[:240, :320].astype(np.float32)
+    mask = ((xx - 160) / 140) ** 2 + ((yy - 120) / 100) ** 2 < 1
+    apex = (150, 110)
+    gx = 0.002 * (xx - apex[0]) / 10
+    gy = 0.002 * (yy - apex[1]) / 10
+    rng = np.random.default_rng(0)
+    gx = gx + rng.normal(0, 0.0004, gx.shape).astype(np.float32)
+    gy = gy + rng.normal(0, 0.0004, gy.shape).astype(np.float32)
+    gx[60, 250] = gy[60, 250] = 0.0          # a spurious exact zero 100 px from the apex
+    assert find_start_point(gx, gy, mask, smooth_px=0) == (250, 60)
+    x, y = find_start_point(gx, gy, mask)
+    assert np.hypot(x - apex[0], y - apex[1]) < 6

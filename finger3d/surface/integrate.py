@@ -55,9 +55,17 @@ class Integration:
     unreached: int = 0
 
 
-def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px: int = 3) -> tuple[int, int]:
+def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px: int = 3,
+                     smooth_px: float = 10.0) -> tuple[int, int]:
     """Integration start point (paper: the minimum of |g| inside the mask), as (x, y) pixels.
 
+    |g|^2 is first averaged inside the mask with a Gaussian of ``smooth_px`` pixels (about one
+    ridge period of the preprocessed frame; 0 = the paper's single-pixel minimum), so that the
+    point is the apex of the surface rather than a pixel where a noisy estimate happens to pass
+    through zero: the depth is 0 there and the unwarps start there. On the held-out synthetic
+    set with the network's gradients the single-pixel minimum moved with tiny mask changes and
+    added 0.15-0.3 mm to the depth RMSE re-zeroed at the start point (the error after the best
+    constant offset was unchanged).
     The search excludes a border of ``erode_px`` pixels (the border gradient is unreliable) unless
     that would leave nothing. Non-finite gradients are never chosen. Ties go to the first pixel
     in row-major order.
@@ -78,8 +86,36 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     mag = cv2.multiply(gx, gx)
     mag += cv2.multiply(gy, gy)
     cv2.patchNaNs(mag, np.inf)
+    search = inner.view(np.uint8)
+    if smooth_px > 0:
+        # the apex: minimum of the smoothed |g|^2, then the pixel minimum within 4 px of it
+        c, r = _smoothed_minimum(np.where(mask, mag, np.float32(np.inf)), inner, smooth_px)
+        y0, x0 = max(0, r - 4), max(0, c - 4)
+        window = (slice(y0, r + 5), slice(x0, c + 5))
+        _, _, (c, r), _ = cv2.minMaxLoc(mag[window], search[window])
+        return int(c + x0), int(r + y0)
     # first minimum in row-major order over the search region (one OpenCV pass)
-    _, _, (c, r), _ = cv2.minMaxLoc(mag, inner.view(np.uint8))
+    _, _, (c, r), _ = cv2.minMaxLoc(mag, search)
+    return int(c), int(r)
+
+
+def _smoothed_minimum(mag: np.ndarray, inner: np.ndarray, smooth_px: float) -> tuple[int, int]:
+    """(x, y) of the minimum over ``inner`` of the Gaussian mean (``smooth_px``) of the finite
+    values of ``mag`` (inf outside the finger) (normalised convolution), computed on a grid 4x coarser (a 10 px Gaussian
+    needs no finer one) and brought back bilinearly."""
+    finite = np.isfinite(mag)
+    h, w = mag.shape
+    coarse = (max(1, w // 4), max(1, h // 4))
+    sigma = smooth_px * coarse[0] / w
+    weight = finite.astype(np.float32)
+    num = cv2.resize(np.where(finite, mag, np.float32(0)), coarse, interpolation=cv2.INTER_AREA)
+    den = cv2.resize(weight, coarse, interpolation=cv2.INTER_AREA)
+    num = cv2.GaussianBlur(num, (0, 0), sigma)
+    den = cv2.GaussianBlur(den, (0, 0), sigma)
+    mean = np.divide(num, den, out=np.full_like(num, np.float32(1e30)), where=den > 1e-6)
+    smooth = cv2.resize(mean, (w, h), interpolation=cv2.INTER_LINEAR)
+    smooth[~finite] = np.inf
+    _, _, (c, r), _ = cv2.minMaxLoc(smooth, inner.view(np.uint8))
     return int(c), int(r)
 
 
