@@ -24,6 +24,7 @@ from finger3d.evaluation import protocols as P
 from finger3d.evaluation import verification as V
 
 N_FINGERS = 8
+N_CL2C = 4
 SMALL = dict(image_shape=(560, 420), ppi_range=(420.0, 630.0), contact_shape=(400, 340))
 
 
@@ -139,28 +140,67 @@ def test_eer_table_and_scores_csv(tmp_path):
     assert "(15.79)" in md and "12 / 36" in md
 
 
-# ----------------------------------------------------------------------------- synthetic set
+# ----------------------------------------------------------------------------- synthetic sets
 @pytest.fixture(scope="session")
-def unsw_small(request) -> list[P.Sample]:
+def runner():
+    """Two Dask worker processes (the report's parallel path) for the heavy fixtures."""
+    with V.Runner(workers=2) as r:
+        yield r
+
+
+def _small_config():
     from finger3d.synth import SynthConfig
-
-    root = Path(request.config.cache.mkdir(f"finger3d-eval-unsw-small-{N_FINGERS}"))
-    return P.make_synthetic_set(root, P.UNSW_LAYOUT, N_FINGERS, synth_config=SynthConfig(**SMALL))
+    return SynthConfig(**SMALL)
 
 
 @pytest.fixture(scope="session")
-def truth_uv_templates(unsw_small) -> V.Templates:
-    return V.build_templates(unsw_small, V.TruthUvSource(), ("raw", "exact"))
+def unsw_root(request) -> Path:
+    return Path(request.config.cache.mkdir(f"finger3d-eval-unsw-small-{N_FINGERS}"))
+
+
+@pytest.fixture(scope="session")
+def unsw_small(unsw_root, runner) -> list[P.Sample]:
+    return P.make_synthetic_set(unsw_root, P.UNSW_LAYOUT, N_FINGERS, runner, synth_config=_small_config())
+
+
+@pytest.fixture(scope="session")
+def cl2c_small(request, runner) -> list[P.Sample]:
+    root = Path(request.config.cache.mkdir(f"finger3d-eval-cl2c-small-{N_CL2C}"))
+    return P.make_synthetic_set(root, P.CL2C_LAYOUT, N_CL2C, runner, synth_config=_small_config())
+
+
+@pytest.fixture(scope="session")
+def truth_uv_templates(unsw_small, runner) -> V.Templates:
+    return V.build_templates(unsw_small, V.TruthUvSource(), ("raw", "exact"), runner)
 
 
 @pytest.mark.slow
 def test_synthetic_set_layout_and_determinism(unsw_small, tmp_path):
     assert sum(s.kind == "contactless" for s in unsw_small) == 6 * N_FINGERS
     assert sum(s.kind == "contact" for s in unsw_small) == N_FINGERS
-    from finger3d.synth import SynthConfig
-    again = P.make_synthetic_set(tmp_path, P.UNSW_LAYOUT, 1, synth_config=SynthConfig(**SMALL))
+    again = P.make_synthetic_set(tmp_path, P.UNSW_LAYOUT, 1, synth_config=_small_config())
     first = [s for s in unsw_small if s.finger == "0"]
     assert [Path(s.image).read_bytes() for s in again] == [Path(s.image).read_bytes() for s in first]
+
+
+@pytest.mark.slow
+def test_one_set_folder_serves_every_size_and_records_its_seeds(unsw_small, unsw_root):
+    """A smaller set is a prefix of a larger one (same folder, nothing regenerated); the folder
+    records layout, dataset seed and per-finger seeds, and refuses another layout."""
+    import json
+
+    from finger3d.errors import ConfigError
+    from finger3d.synth.dataset import finger_seed
+
+    three = P.make_synthetic_set(unsw_root, P.UNSW_LAYOUT, 3, synth_config=_small_config())
+    assert {s.finger for s in three} == {"0", "1", "2"} and len(three) == 3 * 7
+    assert [s.key for s in three] == [s.key for s in P.first_fingers(unsw_small, 3)]
+    assert len({s.finger for s in P.load_manifest(unsw_root)}) >= N_FINGERS   # the manifest keeps all
+    rec = json.loads((unsw_root / P.SET_RECORD).read_text())
+    assert rec["layout"]["seed"] == P.UNSW_SEED
+    assert all(rec["fingers"][str(i)]["seed"] == finger_seed(P.UNSW_SEED, i) for i in range(N_FINGERS))
+    with pytest.raises(ConfigError):
+        P.make_synthetic_set(unsw_root, P.CL2C_LAYOUT, 1, synth_config=_small_config())
 
 
 @pytest.mark.slow
@@ -177,35 +217,136 @@ def test_exact_unwarp_beats_raw(unsw_small, truth_uv_templates):
 
 
 @pytest.mark.slow
-def test_oracle_unwarp_beats_raw_and_rotate_unwarp_beats_raw_and_rotate_on_side_poses(unsw_small):
-    """Claims of the paper's tables with the true shape: unwarp below raw (all poses, CL-C and
-    CL-CL); on the side poses (CL-C right+left pooled) rotate+unwarp below raw and below rotate.
-    The paper's stronger claim, rotate+unwarp *lowest* on side poses, is not asserted: with the
-    true shape our ellipsoidal unwarp alone is as good (8 fingers: side CL-C EER unwarp 9.6%,
-    rotate+unwarp 11.9%, rotate 18.0%, raw 19.3%; see the report)."""
-    tp = V.build_templates(unsw_small, V.OracleSource(), V.MATCHING_METHODS)
+def test_oracle_unwarp_beats_raw(unsw_small, runner):
+    """Claim of the paper's tables with the true shape through our unwarping (the oracle
+    source): unwarp below raw, all poses, CL-C and CL-CL. (The side-pose claims are tested on
+    the pipeline source below; the report runs the oracle with all four methods.)"""
+    tp = V.build_templates(unsw_small, V.OracleSource(), ("raw", "ellipsoidal"), runner)
     assert len(tp.errors) <= 2, tp.errors
-    res = V.unsw_experiment(unsw_small, tp)
+    res = V.unsw_experiment(unsw_small, tp, ("raw", "ellipsoidal"), runner=runner)
     for t in (res.cl_c, res.cl_cl):
         assert t.value("all", "unwarp") < t.value("all", "raw"), t.as_dict()
-    side = V.eer_table("side", res.cl_c.scored, {"side": ["right", "left"]})
-    assert side.value("side", "rotate+unwarp") < side.value("side", "raw"), side.as_dict()
-    assert side.value("side", "rotate+unwarp") < side.value("side", "rotate"), side.as_dict()
 
 
-def test_runner_parallel_matches_serial(unsw_small_or_skip=None):
-    """Dask workers give the same templates and scores as the serial path."""
+def test_runner_parallel_matches_serial(runner):
+    """Dask workers give the same scores as the serial path, and report their CPU time."""
     s = _fake_unsw(2)
     pairs = P.unsw_cl_c_pairs(s)
     from finger3d.evaluation import matching
-    import cv2
     fvc = Path(V.FVC_ROOT)
     imgs = sorted(fvc.glob("10[12]_[12].png"))
     tmpl = {p.key: matching.extract(str(imgs[k % len(imgs)]), ppi=569) for k, p in enumerate(s)}
     serial = V.score_pairs(tmpl, pairs)
-    with V.Runner(workers=2) as r:
-        par = V.score_pairs(tmpl, pairs, r, chunk=5)
+    own0, wk0 = runner.cpu_seconds()
+    par = V.score_pairs(tmpl, pairs, runner, chunk=5)
+    own1, wk1 = runner.cpu_seconds()
     assert np.array_equal(serial.scores, par.scores)
+    assert runner.parallel == 2 and wk1 > wk0 >= 0 and own1 >= own0
+
+
+# ----------------------------------------------------------------------------- pipeline source
+PIPE_METHODS = ("raw", "ellipsoidal", "rotate", "rotate+unwarp", "cylindrical")
+
+
+@pytest.fixture(scope="session")
+def pipeline_templates(unsw_small, runner) -> V.Templates:
+    _pipeline_or_skip()
+    return V.build_templates(unsw_small, V.PipelineSource(), PIPE_METHODS, runner)
+
+
+@pytest.fixture(scope="session")
+def pipeline_unsw(unsw_small, pipeline_templates, runner) -> V.UnswResult:
+    return V.unsw_experiment(unsw_small, pipeline_templates, runner=runner)
+
+
+@pytest.mark.slow
+def test_pipeline_unsw_unwarp_beats_raw(pipeline_unsw, pipeline_templates):
+    """Claim (paper Tables of CL-C / CL-CL EER) with the real pipeline (photo -> preprocess ->
+    network -> integration -> unwarp): unwarp EER below raw, all poses pooled."""
+    assert len(pipeline_templates.errors) <= 2, pipeline_templates.errors
+    res = pipeline_unsw
+    assert res.cl_c.counts["all"] == (3 * N_FINGERS, 3 * N_FINGERS * (N_FINGERS - 1))
+    assert res.cl_cl.counts["all"] == (9 * N_FINGERS, 9 * N_FINGERS * (N_FINGERS - 1))
+    for t in (res.cl_c, res.cl_cl):
+        assert t.value("all", "unwarp") < t.value("all", "raw"), t.as_dict()
+    # CL-CL has 3x the genuine pairs of CL-C: there the gap is wide (8 fingers: 28.3% -> 11.7%)
+    assert res.cl_cl.value("all", "unwarp") <= 0.75 * res.cl_cl.value("all", "raw"), res.cl_cl.as_dict()
+
+
+@pytest.mark.slow
+def test_pipeline_rotate_unwarp_beats_raw_and_rotate_on_side_poses(pipeline_unsw):
+    """On the side poses (CL-C right and left pooled) rotate+unwarp is below raw and below
+    rotate (8 small fingers: raw 18.8%, rotate 25.0%, rotate+unwarp 6.3%; default report, 16
+    fingers: right 24.4 / 22.9 / 18.8%, left 37.5 / 37.5 / 13.3%)."""
+    side = V.eer_table("side", pipeline_unsw.cl_c.scored, {"side": ["right", "left"]})
+    for c in ("raw", "rotate"):
+        assert side.value("side", "rotate+unwarp") < side.value("side", c), side.as_dict()
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason=(
+    "measured miss (issue 7 claim not reached) with the shipped network: rotate+unwarp is not the "
+    "lowest on the side poses at 16 fingers (default report, CL-C right: unwarp 12.5%, "
+    "rotate+unwarp 18.8%; left: unwarp 5.1%, rotate+unwarp 13.3%); it is on these 8 small "
+    "fingers (pooled 6.3% vs unwarp 12.5%), so this may pass"))
+def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_c(pipeline_unsw):
+    """Claim (paper Table of CL-C EER): on the side poses rotate+unwarp gives the lowest EER of
+    raw, unwarp, rotate and rotate+unwarp (right and left pooled)."""
+    side = V.eer_table("side", pipeline_unsw.cl_c.scored, {"side": ["right", "left"]})
+    best = side.value("side", "rotate+unwarp")
+    for c in ("raw", "unwarp", "rotate"):
+        assert best < side.value("side", c), side.as_dict()
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason=(
+    "measured miss (issue 7 claim not reached) with the shipped network: on CL-CL pose pairs with "
+    "a side pose rotate+unwarp is not the lowest; 8 small fingers: raw 29.2%, unwarp 12.7%, rotate "
+    "28.5%, rotate+unwarp 16.8%; default report (16 fingers), all CL-CL: unwarp 11.1%, "
+    "rotate+unwarp 12.2% (rotating by the estimated roll alone raises front-front EER from 0% to "
+    "25% on the small set)"))
+def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_cl(pipeline_unsw):
+    t = pipeline_unsw.cl_cl
+    side = [g for g in t.row_groups if g not in ("all", "front-front")]
+    pooled = V.eer_table("side", t.scored, {"side": side})
+    best = pooled.value("side", "rotate+unwarp")
+    for c in ("raw", "unwarp", "rotate"):
+        assert best < pooled.value("side", c), pooled.as_dict()
+
+
+
+
+
+@pytest.mark.slow
+def test_pipeline_unwarp_comparison_and_increase(unsw_small, pipeline_templates, pipeline_unsw, runner):
+    """Paper Table of unwarping algorithms (non-parametric left out here: ~1.4 CPU s per image)
+    and the increase histograms: columns, counts, times, reuse of the UNSW scores."""
+    res = V.unwarp_comparison(unsw_small, pipeline_templates, ("raw", "cylindrical", "ellipsoidal"), runner,
+                              reuse=pipeline_unsw)
+    t = res.table
+    assert t.columns == ["raw", "cylindrical (horizontal)", "unwarp"]
+    assert t.counts["CL-C"] == pipeline_unsw.cl_c.counts["all"]
+    assert t.counts["CL-CL"] == pipeline_unsw.cl_cl.counts["all"]
+    assert t.value("CL-C", "unwarp") == pipeline_unsw.cl_c.value("all", "unwarp")
+    assert all(0 <= res.seconds_per_image[c] < 5 and 0 <= res.cpu_per_image[c] < 5 for c in t.columns)
+    # paper Fig. of score increases: unwarping raises most genuine CL-C scores
+    inc = V.genuine_increase(pipeline_unsw.pairs_cl_c, pipeline_templates, "ellipsoidal", max_pairs=60)
+    assert inc.score_delta.size == 3 * N_FINGERS
+    assert np.median(inc.score_delta) > 0 and inc.fraction_increased > 0.6, inc
+
+
+@pytest.mark.slow
+def test_pipeline_cl2c(cl2c_small, runner):
+    """Paper Table of PolyU CL2C EER with the pipeline: counts, and unwarp below raw."""
+    _pipeline_or_skip()
+    tp = V.build_templates(cl2c_small, V.PipelineSource(), ("raw", "ellipsoidal"), runner)
+    assert len(tp.errors) <= 1, tp.errors
+    res = V.cl2c_experiment(cl2c_small, tp, runner=runner)
+    f = N_CL2C
+    assert res.table.counts["CL-C"] == (36 * f, 36 * f * (f - 1))
+    assert res.table.counts["CL-CL"] == (15 * f, 6 * f * (6 * f - 1) // 2 - 15 * f)
+    for row in ("CL-C", "CL-CL"):
+        assert res.table.value(row, "unwarp") < res.table.value(row, "raw"), res.table.as_dict()
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -245,17 +386,63 @@ def test_ds1_unwarp_raises_genuine_scores_all_views(ds1_result):
 
 # ----------------------------------------------------------------------------- report
 @pytest.mark.slow
-def test_report_smoke(unsw_small, tmp_path, request):
-    from finger3d.evaluation.report import ReportConfig, run_report
+def test_report_writes_pairs_seeds_and_numbers_traceable_to_eval_match(unsw_small, unsw_root, tmp_path):
+    """The report saves the exact pair lists and the sets' seeds, and its scores are the ones
+    ``finger3d eval-match`` gives for the same set (the command it names)."""
+    import json
 
-    data = Path(request.config.cache.mkdir(f"finger3d-eval-unsw-small-{N_FINGERS}")).parent
-    # the report looks for DATA/unsw_<n>: link the cached set there
+    from finger3d.cli import main
+    from finger3d.evaluation.report import ReportConfig, run_report
+    from finger3d.synth.dataset import finger_seed
+
+    n = 2
     (tmp_path / "data").mkdir()
-    (tmp_path / "data" / f"unsw_{N_FINGERS}").symlink_to(data / f"finger3d-eval-unsw-small-{N_FINGERS}")
-    cfg = ReportConfig(out=tmp_path / "rep", n_unsw=N_FINGERS, workers=0, data_dir=tmp_path / "data",
+    (tmp_path / "data" / "unsw").symlink_to(unsw_root)   # the report's set folder: DATA/unsw
+    cfg = ReportConfig(out=tmp_path / "rep", n_unsw=n, workers=0, data_dir=tmp_path / "data",
                        sources=("truth-uv",), skip=("fvc", "cl2c", "ds1", "recon", "gallery", "unwarp"),
-                       increase_pairs=0)
+                       increase_pairs=0, synth_config=_small_config())
     path = run_report(cfg, log=lambda m: None)
     text = path.read_text()
-    assert "exact unwarp from the truth" in text and "| all |" in text
-    assert (tmp_path / "rep" / "unsw_truth-uv_cl_c_scores.csv").exists()
+    rep = tmp_path / "rep"
+    assert "exact unwarp from the truth" in text and "| all |" in text and "Partial" not in text
+    samples = P.first_fingers(unsw_small, n)
+    assert P.read_pairs(rep / "pairs" / "unsw_cl_c.csv") == P.unsw_cl_c_pairs(samples)
+    assert P.read_pairs(rep / "pairs" / "unsw_cl_cl.csv") == P.unsw_cl_cl_pairs(samples)
+    sets = json.loads((rep / "sets.json").read_text())
+    assert sets["unsw"]["dataset_seed"] == P.UNSW_SEED
+    assert sets["unsw"]["finger_seeds"] == [finger_seed(P.UNSW_SEED, i) for i in range(n)]
+    numbers = json.loads((rep / "numbers.json").read_text())
+    assert numbers["stages"] and numbers["quiet_estimate_s"] > 0
+    eer = numbers["numbers"]["unsw_truth-uv"]["cl_cl"]["eer"]["all"]
+    assert f"{100 * eer['exact']:.2f}" in text
+    # the command the report names recomputes the same scores
+    assert f"eval-match unsw --data {tmp_path / 'data' / 'unsw'} --fingers {n} --source truth-uv" in text
+    assert main(["eval-match", "unsw", "--data", str(unsw_root), "--fingers", str(n), "--source", "truth-uv",
+                 "--out", str(tmp_path / "em")]) == 0
+    a = list(csv.DictReader(open(rep / "unsw_truth-uv_cl_cl_scores.csv")))
+    b = list(csv.DictReader(open(tmp_path / "em" / "unsw_cl_cl_scores.csv")))
+    assert a == b and len(a) == 9 * n * n
+    assert P.read_pairs(tmp_path / "em" / "unsw_cl_cl_pairs.csv") == P.unsw_cl_cl_pairs(samples)
+
+
+def test_report_claim_and_goal_checks():
+    """Checks of the report on hand-made scores: a claim that holds, a goal that is missed."""
+    from finger3d.evaluation.report import checks_markdown, claim_checks, goal_checks
+
+    pcc, pcl = P.unsw_cl_c_pairs(_fake_unsw(4)), P.unsw_cl_cl_pairs(_fake_unsw(4))
+    rng = np.random.default_rng(1)
+
+    def scores(pairs, sep):  # genuine ~ N(sep, 10), impostor ~ N(10, 10)
+        return np.array([rng.normal(sep if p.genuine else 10, 10) for p in pairs])
+
+    cols = {"raw": 15, "unwarp": 40, "rotate": 20, "rotate+unwarp": 60}
+    cc = V.eer_table("cc", {c: V.ScoredPairs(pcc, scores(pcc, v)) for c, v in cols.items()},
+                     {**{p: [p] for p in P.POSES}, "all": None})
+    cl = V.eer_table("cl", {c: V.ScoredPairs(pcl, scores(pcl, v)) for c, v in cols.items()},
+                     {**{f"{a}-{b}": [f"{a}-{b}"] for a in P.POSES for b in P.POSES}, "all": None})
+    claims = claim_checks(cc, cl, "fake")
+    assert [c.met for c in claims[:2]] == [True, True]
+    goals = goal_checks(cc, cl, "fake")
+    assert len(goals) == 4 and all(isinstance(g.met, bool) for g in goals)
+    md = "\n".join(checks_markdown(claims + goals))
+    assert "rotate+unwarp lowest EER" in md and "EER reduction by unwarp >= 25%" in md
