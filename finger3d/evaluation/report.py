@@ -216,8 +216,10 @@ class ReportConfig:
     report's run-time section for the measured CPU time); ``full`` is larger."""
 
     out: Path
-    n_unsw: int = 16                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
-    n_cl2c: int = 8                  # fingers of the CL2C-like set (x 6 captures + 6 contact)
+    # default size: the 16 + 8 finger run took 1433 s on the quiet-machine estimate (busy-machine
+    # CPU, an upper bound); scaled by stage (prints ~F, scores ~F^2) 12 + 6 fingers give ~1060 s
+    n_unsw: int = 12                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
+    n_cl2c: int = 6                  # fingers of the CL2C-like set (x 6 captures + 6 contact)
     workers: int = 2                 # Dask local worker processes (0: serial)
     scheduler: str | None = None
     data_dir: Path | None = None     # where the synthetic sets live (default OUT/data)
@@ -428,6 +430,7 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
     pcfg = cfg.pipeline_config()
 
     ok_pipe, why = pipeline_available(pcfg)
+    w_info = weights_info(pcfg)   # read once, at the start: the file may be replaced during a run
     sources: dict[str, Any] = {}
     if "pipeline" in cfg.sources:
         if ok_pipe:
@@ -458,9 +461,9 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
         write_json_atomic(out / "numbers.json", {
             "numbers": numbers, "checks": [dataclass_dict(c) for c in checks], "stages": clock.stages,
             "total_wall_s": total, "cpu": tot, "quiet_estimate_s": quiet, "workers": n_par,
-            "config": {k: str(v) for k, v in vars(cfg).items()}, "weights": weights_info(pcfg),
+            "config": {k: str(v) for k, v in vars(cfg).items()}, "weights": w_info,
             "sets": sets, "versions": versions()})
-        w = weights_info(pcfg)
+        w = w_info
         md = ["# finger3d evaluation report", "", *([] if done else ["**Partial: the run is still going "
                                                                      "(or stopped); this is what had finished.**", ""]),
               f"Command: `{cfg.command_line or 'finger3d report --out ' + str(cfg.out)}`  ",
