@@ -285,10 +285,10 @@ def test_pipeline_rotate_unwarp_beats_raw_and_rotate_on_side_poses(pipeline_unsw
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "measured miss (issue 7 claim not reached) with the shipped network: rotate+unwarp is not the "
-    "lowest on the side poses at 16 fingers (default report, CL-C right: unwarp 12.5%, "
-    "rotate+unwarp 18.8%; left: unwarp 5.1%, rotate+unwarp 13.3%); it is on these 8 small "
-    "fingers (pooled 6.3% vs unwarp 12.5%), so this may pass"))
+    "measured miss (issue 7 claim not reached): rotate+unwarp is not the lowest on the side poses "
+    "at 16 fingers (docs/evaluation/report.md, gradnet.pt of 605d101: CL-C right unwarp 12.5%, "
+    "rotate+unwarp 18.8%; left unwarp 5.1%, rotate+unwarp 13.3%); on these 8 small fingers it "
+    "was with 605d101 (pooled 6.3% vs unwarp 12.5%) and is not with 374c7f1's network"))
 def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_c(pipeline_unsw):
     """Claim (paper Table of CL-C EER): on the side poses rotate+unwarp gives the lowest EER of
     raw, unwarp, rotate and rotate+unwarp (right and left pooled)."""
@@ -300,9 +300,10 @@ def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_c(pipeline_unsw):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "measured miss (issue 7 claim not reached) with the shipped network: on CL-CL pose pairs with "
-    "a side pose rotate+unwarp is not the lowest; 8 small fingers: raw 29.2%, unwarp 12.7%, rotate "
-    "28.5%, rotate+unwarp 16.8%; default report (16 fingers), all CL-CL: unwarp 11.1%, "
+    "measured miss (issue 7 claim not reached) with gradnet.pt of 605d101: on CL-CL pose pairs "
+    "with a side pose rotate+unwarp is not the lowest; 8 small fingers: raw 29.2%, unwarp 12.7%, "
+    "rotate 28.5%, rotate+unwarp 16.8% (374c7f1's network passes here); 16 fingers "
+    "(docs/evaluation/report.md) side pairs: unwarp 12.50%, rotate+unwarp 12.46%; all CL-CL: unwarp 11.1%, "
     "rotate+unwarp 12.2% (rotating by the estimated roll alone raises front-front EER from 0% to "
     "25% on the small set)"))
 def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_cl(pipeline_unsw):
