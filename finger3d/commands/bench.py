@@ -114,6 +114,29 @@ def time_batch(image: Path, n_images: int, worker_counts: list[int], config, opt
     return results
 
 
+def _spin(n: int) -> float:
+    """Pure-Python integer arithmetic (no memory traffic, no library threads); its wall seconds."""
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i % 7
+    return time.perf_counter() - t0
+
+
+def parallel_ceiling(workers: int = 2, n: int = 6_000_000) -> float:
+    """What this machine gives ``workers`` processes of pure compute: their throughput over one
+    process's (``workers`` on a machine whose cores are all free and real). A batch's speed-up
+    cannot exceed it; on the 2-vCPU development VM it measured 1.5 (the vCPUs share the host)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers) as pool:
+        pool.map(_spin, [n // 20] * workers)                      # start-up out of the clock
+        solo = pool.apply(_spin, (n,))
+        together = pool.map(_spin, [n] * workers)
+    return workers * solo / max(together)
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
@@ -174,10 +197,14 @@ def run(args: argparse.Namespace) -> int:
         if 1 in batch and 2 in batch and batch[1]["images_per_second"] > 0:
             speedup = batch[2]["images_per_second"] / batch[1]["images_per_second"]
             peak = max(m for b in batch.values() for m in b["peak_rss_mb_per_worker"])
+            ceiling = parallel_ceiling(2)
             print(f"speed-up 2 vs 1 worker: {speedup:.2f}x (goal >= {GOAL_BATCH_SPEEDUP}x: "
                   f"{'yes' if speedup >= GOAL_BATCH_SPEEDUP else 'NO'}); max worker peak RSS "
                   f"{peak:.0f} MB (goal < {GOAL_WORKER_MB:.0f}: {'yes' if peak < GOAL_WORKER_MB else 'NO'})")
+            print(f"this machine's ceiling for 2 processes of pure compute: {ceiling:.2f}x "
+                  f"(the batch reaches {speedup / ceiling:.0%} of it)")
             result["batch_speedup"] = speedup
+            result["parallel_ceiling"] = ceiling
         result["batch"] = batch
     load1 = os.getloadavg()
     result["load_average_end"] = load1
