@@ -242,3 +242,22 @@ def test_generate_dataset_keeps_earlier_fingers_in_manifest(tmp_path, monkeypatc
     assert seen == [2, 3]
     assert during == [[0, 1, 2], [0, 1, 2, 3]]
     assert sorted(int(r["finger"]) for r in read_manifest(tmp_path / "manifest.csv")) == [0, 1, 2, 3]
+
+
+def test_init_starts_from_given_weights_and_rejects_another_spec(tmp_path):
+    samples = [_sample(i, finger=f"f{i}") for i in range(3)]
+    torch.manual_seed(11)
+    start = GradNet(SMALL)
+    save_weights(start, tmp_path / "start.pt")
+    # learning rate 0: the convolution weights stay exactly the initial ones
+    cfg = TrainConfig(data="", out=str(tmp_path / "ft"), widths=SMALL.widths, head=SMALL.head,
+                      patch=64, batch_size=2, steps_per_epoch=1, epochs_front=1, epochs_side=0,
+                      lr=0.0, val_fraction=0.0, seed=5, plot=False, init=str(tmp_path / "start.pt"))
+    train(cfg, samples=samples, progress=False, log=lambda s: None)
+    tuned = load_weights(tmp_path / "ft" / "gradnet.pt")[0].state_dict()
+    convs = [k for k, v in start.state_dict().items() if k.endswith("weight") and v.ndim == 4]
+    assert convs and all(torch.equal(start.state_dict()[k], tuned[k]) for k in convs)
+    from finger3d.errors import ConfigError
+    bad = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "bad"), "head": 16})
+    with pytest.raises(ConfigError, match="start.pt"):
+        train(bad, samples=samples, progress=False, log=lambda s: None)

@@ -40,6 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after the epoch that crosses this wall time")
+    p.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
+                   help="start from these weights (fine-tune), e.g. assets/weights/gradnet.pt")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--install", action="store_true",
                    help="copy the weights and the training log to assets/weights/")
@@ -65,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
                       patch=args.patch, batch_size=args.batch, steps_per_epoch=args.steps,
                       epochs_front=args.epochs_front, epochs_side=args.epochs_side, lr=args.lr,
                       lr_side=args.lr_side, threads=args.threads, max_minutes=args.max_minutes,
-                      loss=replace(LossConfig(), sigma=args.sigma))
+                      loss=replace(LossConfig(), sigma=args.sigma),
+                      init=str(args.init) if args.init else None)
     cache = Path(data) / ".gradnet-cache"
     meta = train(cfg, resume=not args.no_resume, progress=not args.quiet, cache=cache)
     print(f"weights: {Path(out) / 'gradnet.pt'} ({meta['epochs_done']} epochs, "

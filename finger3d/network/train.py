@@ -25,7 +25,7 @@ from .data import (AugmentConfig, Sample, batch, depth_items, load_depth, prepar
                    prepare_synthetic, synthetic_items)
 from .losses import LossConfig, total_loss
 from .model import GradNet, ModelSpec, orientation_from_vector, orientation_vector
-from .weights import save_weights
+from .weights import load_weights, save_weights
 
 LOSS_KEYS = ("total", "ori_ce", "ori_coh", "ped_mse", "ped_smooth", "grad_mse", "grad_smooth")
 VAL_KEYS = ("val_slope_rmse", "val_grad_rmse_mm_px", "val_ori_err_deg", "val_period_rmse_px")
@@ -51,6 +51,7 @@ class TrainConfig:
     threads: int = 1                   # 2 threads ran 10x slower on the shared 2 cores (OMP spin)
     val_fraction: float = 0.1          # fingers held out of training for the per-epoch check
     max_minutes: float | None = None   # stop (and save) when the wall time exceeds this
+    init: str | None = None            # start from these weights (fine-tune) instead of random
     plot: bool = True                  # write train_log.png after every epoch
     loss: LossConfig = field(default_factory=lambda: LossConfig(sigma=2.0))
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -236,6 +237,15 @@ def _lr_at(cfg: TrainConfig, epoch: int, step: int) -> float:
     return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t))))
 
 
+def _load_init(model: GradNet, path: str) -> None:
+    """Copy the weights in ``path`` into ``model``; their spec must be the run's spec."""
+    init_model, _ = load_weights(path)
+    if init_model.spec != model.spec:
+        raise ConfigError(f"{path}: --init weights are {init_model.spec}, the run asks for "
+                          f"{model.spec}; pass the same --variant/--widths/--head")
+    model.load_state_dict(init_model.state_dict())
+
+
 def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = True,
           progress: bool = True, cache: str | Path | None = None,
           log: Callable[[str], None] = print) -> dict[str, Any]:
@@ -269,6 +279,8 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
 
     torch.manual_seed(cfg.seed)
     model = GradNet(ModelSpec(variant=cfg.variant, widths=tuple(cfg.widths), head=cfg.head))
+    if cfg.init:
+        _load_init(model, cfg.init)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rows: list[dict[str, Any]] = []
     start_epoch = 0
