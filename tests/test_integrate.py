@@ -179,6 +179,24 @@ def test_start_point_is_the_apex_despite_a_spurious_zero_of_a_noisy_gradient():
     gx = gx + rng.normal(0, 0.0004, gx.shape).astype(np.float32)
     gy = gy + rng.normal(0, 0.0004, gy.shape).astype(np.float32)
     gx[60, 250] = gy[60, 250] = 0.0          # a spurious exact zero 100 px from the apex
-    assert find_start_point(gx, gy, mask, smooth_px=0) == (250, 60)
+    assert find_start_point(gx, gy, mask, smooth_px=0, inner_fraction=0) == (250, 60)
     x, y = find_start_point(gx, gy, mask)
     assert np.hypot(x - apex[0], y - apex[1]) < 6
+
+
+def test_start_point_keeps_off_the_flat_cut_base_of_a_cylindrical_finger():
+    """Along a cylinder |g| is ~0 on the whole centre line; when it is smallest at the base cut
+    by the image border, the start point still keeps inner_fraction of the half-width inside."""
+    h, w, r = 360, 320, 120.0
+    yy, xx = np.mgrid[:h, :w].astype(np.float32)
+    body = (np.abs(xx - 160) < r) & (yy >= 120)
+    mask = body | (np.hypot(xx - 160, yy - 120) < r)           # rounded tip, base cut at y = h
+    # capsule surface z = sqrt(r^2 - x^2 - min(y - 120, 0)^2), tilted so the base is flattest
+    dy = np.minimum(yy - 120, 0)
+    root = np.sqrt(np.maximum(r ** 2 - (xx - 160) ** 2 - dy ** 2, 1.0))
+    gx = 0.05 * (xx - 160) / root
+    gy = -0.05 * dy / root + np.float32(1e-4) * (h - yy) / h
+    x, y = find_start_point(gx, gy, mask, inner_fraction=0)
+    assert h - 1 - y <= 10                                      # the old rule: at the base
+    x, y = find_start_point(gx, gy, mask)
+    assert abs(x - 160) <= 2 and h - 1 - y >= 0.25 * r - 8   # to the 4 px grid + 5 px refinement

@@ -56,7 +56,7 @@ class Integration:
 
 
 def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px: int = 3,
-                     smooth_px: float = 10.0) -> tuple[int, int]:
+                     smooth_px: float = 10.0, inner_fraction: float = 0.25) -> tuple[int, int]:
     """Integration start point (paper: the minimum of |g| inside the mask), as (x, y) pixels.
 
     |g|^2 is first averaged inside the mask with a Gaussian of ``smooth_px`` pixels (about one
@@ -66,57 +66,74 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     set with the network's gradients the single-pixel minimum moved with tiny mask changes and
     added 0.15-0.3 mm to the depth RMSE re-zeroed at the start point (the error after the best
     constant offset was unchanged).
-    The search excludes a border of ``erode_px`` pixels (the border gradient is unreliable) unless
-    that would leave nothing. Non-finite gradients are never chosen. Ties go to the first pixel
-    in row-major order.
+    The search keeps to pixels farther from the mask's edge (or the image border) than
+    ``erode_px`` and than ``inner_fraction`` of the largest such distance (the finger's
+    half-width; to within the 4x coarser search grid and the final 5 px pixel refinement),
+    unless that would leave nothing: the border gradient is unreliable and the
+    integration error is largest there, and along a cylindrical finger |g| is near 0 on the
+    whole centre line, down to the flat cut base (with the true gradient of sample finger 2,
+    front, the start fell there, 8 px from the edge, and offset the whole re-zeroed depth by
+    0.0036 mm). On the nine sample views (front and 45 deg side) the true apex lies 0.66-0.95
+    half-widths inside, well clear of the 0.25 default.
+    Non-finite gradients are never chosen. Ties go to the first pixel in row-major order.
     """
     mask = np.asarray(mask, bool)
     if not mask.any():
         raise ValueError("empty mask: no start point")
-    if erode_px > 0:
-        kernel = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-        inner = cv2.erode(mask.view(np.uint8), kernel, iterations=erode_px,
-                          borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
-        if not inner.any():
-            inner = mask
-    else:
-        inner = mask
     gx = np.asarray(gx, np.float32)
     gy = np.asarray(gy, np.float32)
     mag = cv2.multiply(gx, gx)
     mag += cv2.multiply(gy, gy)
     cv2.patchNaNs(mag, np.inf)
-    search = inner.view(np.uint8)
     if smooth_px > 0:
-        # the apex: minimum of the smoothed |g|^2, then the pixel minimum within 4 px of it
-        c, r = _smoothed_minimum(np.where(mask, mag, np.float32(np.inf)), inner, smooth_px)
-        y0, x0 = max(0, r - 4), max(0, c - 4)
-        window = (slice(y0, r + 5), slice(x0, c + 5))
-        _, _, (c, r), _ = cv2.minMaxLoc(mag[window], search[window])
-        return int(c + x0), int(r + y0)
+        # the apex: minimum of the smoothed |g|^2, then the pixel minimum within 5 px of it
+        c, r = _smoothed_minimum(mag, mask, smooth_px, erode_px, inner_fraction)
+        y0, x0 = max(0, r - 5), max(0, c - 5)
+        window = (slice(y0, r + 6), slice(x0, c + 6))
+        search = mask[window] & np.isfinite(mag[window])
+        if search.any():
+            _, _, (c, r), _ = cv2.minMaxLoc(mag[window], search.view(np.uint8))
+            return int(c + x0), int(r + y0)
+        return int(c), int(r)
+    inner = _inner_region(mask.view(np.uint8), erode_px, inner_fraction)
     # first minimum in row-major order over the search region (one OpenCV pass)
-    _, _, (c, r), _ = cv2.minMaxLoc(mag, search)
+    _, _, (c, r), _ = cv2.minMaxLoc(mag, (mask if inner is None else inner).view(np.uint8))
     return int(c), int(r)
 
 
-def _smoothed_minimum(mag: np.ndarray, inner: np.ndarray, smooth_px: float) -> tuple[int, int]:
-    """(x, y) of the minimum over ``inner`` of the Gaussian mean (``smooth_px``) of the finite
-    values of ``mag`` (inf outside the finger) (normalised convolution), computed on a grid 4x coarser (a 10 px Gaussian
-    needs no finer one) and brought back bilinearly."""
-    finite = np.isfinite(mag)
+def _inner_region(region_u8: np.ndarray, min_px: float, fraction: float,
+                  px: float = 1.0) -> np.ndarray | None:
+    """Pixels of ``region_u8`` farther than ``min_px`` and than ``fraction`` of the largest such
+    distance from its edge or the image border (``px`` = fine px per pixel here); None if none."""
+    if min_px <= 0 and fraction <= 0:
+        return region_u8.astype(bool)
+    padded = cv2.copyMakeBorder(region_u8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    dist *= np.float32(px)
+    keep = dist > max(float(min_px), fraction * float(dist.max()))
+    return keep if keep.any() else None
+
+
+def _smoothed_minimum(mag: np.ndarray, mask: np.ndarray, smooth_px: float, min_px: float,
+                      fraction: float) -> tuple[int, int]:
+    """(x, y) fine px of the minimum of the Gaussian mean (``smooth_px``) of ``mag`` over its
+    finite values in ``mask`` (normalised convolution), searched in the finger's inner region
+    (:func:`_inner_region`); all on a grid 4x coarser (a 10 px Gaussian needs no finer one), the
+    point returned at the centre of the coarse cell (the caller refines it on the fine grid)."""
+    finite = mask & np.isfinite(mag)
     h, w = mag.shape
     coarse = (max(1, w // 4), max(1, h // 4))
-    sigma = smooth_px * coarse[0] / w
-    weight = finite.astype(np.float32)
+    fx, fy = w / coarse[0], h / coarse[1]
     num = cv2.resize(np.where(finite, mag, np.float32(0)), coarse, interpolation=cv2.INTER_AREA)
-    den = cv2.resize(weight, coarse, interpolation=cv2.INTER_AREA)
+    den = cv2.resize(finite.view(np.uint8).astype(np.float32), coarse, interpolation=cv2.INTER_AREA)
+    inner = _inner_region((den > 0.999).view(np.uint8), min_px, fraction, fx)
+    search = (den > 0) if inner is None else inner
+    sigma = smooth_px / fx
     num = cv2.GaussianBlur(num, (0, 0), sigma)
     den = cv2.GaussianBlur(den, (0, 0), sigma)
     mean = np.divide(num, den, out=np.full_like(num, np.float32(1e30)), where=den > 1e-6)
-    smooth = cv2.resize(mean, (w, h), interpolation=cv2.INTER_LINEAR)
-    smooth[~finite] = np.inf
-    _, _, (c, r), _ = cv2.minMaxLoc(smooth, inner.view(np.uint8))
-    return int(c), int(r)
+    _, _, (c, r), _ = cv2.minMaxLoc(mean, search.view(np.uint8))
+    return (min(w - 1, int((c + 0.5) * fx)), min(h - 1, int((r + 0.5) * fy)))
 
 
 def _cumtrapz(g: np.ndarray, axis: int) -> np.ndarray:
@@ -212,12 +229,34 @@ def _divergence(fx: np.ndarray, fy: np.ndarray, shape: tuple[int, int], dtype=np
 
 def _edge_targets(gx: np.ndarray, gy: np.ndarray, wx: np.ndarray, wy: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Trapezoid edge targets t = (g_i + g_j) / 2 (dtype of g), 0 on edges outside the mask."""
-    tx = gx[:, :-1] + gx[:, 1:]
-    tx *= 0.5 * wx
-    ty = gy[:-1, :] + gy[1:, :]
-    ty *= 0.5 * wy
-    return tx, ty
+    """Edge targets t = z_j - z_i from the gradient (dtype of g), 0 on edges outside the mask.
+
+    Four-point rule t = (13 (g_i + g_j) - g_h - g_k) / 24 (h before i, k after j on the same
+    line): the trapezoid rule with its end correction -(g'_j - g'_i) / 12, exact for cubic
+    gradients, where both outer neighbours are inside the mask; the trapezoid (g_i + g_j) / 2
+    elsewhere. On the steep rim of a finger (|g| up to 5 mm/px, fast-changing) the trapezoid's
+    error there would otherwise spread through the least-squares solution into the interior.
+    """
+    return _axis_targets(gx, wx, 1), _axis_targets(gy, wy, 0)
+
+
+def _axis_targets(g: np.ndarray, wedge: np.ndarray, axis: int) -> np.ndarray:
+    """Targets of the edges along ``axis`` (0 = y, 1 = x); ``wedge`` is 1 on edges in the mask."""
+    g = np.moveaxis(g, axis, -1)
+    w = np.moveaxis(wedge, axis, -1)
+    t = g[..., :-1] + g[..., 1:]
+    t *= 0.5
+    if g.shape[-1] >= 4:
+        # edge e joins samples e, e+1; its outer neighbours e-1, e+2 exist for e = 1 .. n-3
+        inner = (w[..., 1:-1] > 0) & (w[..., :-2] > 0) & (w[..., 2:] > 0)
+        corr = g[..., 1:-2] + g[..., 2:-1]
+        corr -= g[..., :-3]
+        corr -= g[..., 3:]
+        corr *= 1.0 / 24.0
+        # (13 (a + b) - h - k) / 24 = (a + b) / 2 + ((a + b) - h - k) / 24
+        t[..., 1:-1] += np.where(inner, corr, 0).astype(t.dtype, copy=False)
+    t *= w
+    return np.moveaxis(t, -1, axis)
 
 
 _NEIGHBOURS = -np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], np.float32)   # minus 4-neighbour sum

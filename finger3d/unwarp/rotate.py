@@ -132,7 +132,8 @@ def rotated_start_point(gradient: np.ndarray, mask: np.ndarray, roll_deg: float)
     ok = mask & (den > 1e-3)
     pr = np.where(ok, (-s + c * p) / np.where(ok, den, 1.0), np.nan)
     qr = np.where(ok, q / np.where(ok, den, 1.0), np.nan)
-    return find_start_point(pr, qr, ok)
+    # the rotated apex (the pad centre) may lie near the visible edge of a strongly rolled view
+    return find_start_point(pr, qr, ok, inner_fraction=0.0)
 
 
 def forward_rotate_unwarp(depth: np.ndarray, gradient: np.ndarray, mask: np.ndarray, roll_deg: float,
