@@ -180,6 +180,11 @@ def ellipse_prior(mask: np.ndarray, depth_ratio: float = 0.8, pixel_mm: float = 
     x = (np.arange(w) * pixel_mm + 0.5 * pixel_mm * 0)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (x - centre[:, None]) / a[:, None]
+        # a pixel centre lies at least half a pixel inside the silhouette: |t| <= 1 - 0.5 px / a
+        # (bounds the rim slope at ~sqrt(a / px); clipping 1 - t^2 at ~0 instead gave rim slopes
+        # of ~800 that a coarse-grid integration spread over the whole finger)
+        t_max = np.clip(1.0 - 0.5 * pixel_mm / a[:, None], 0.0, None)
+        t = np.clip(t, -t_max, t_max)
         root = np.sqrt(np.clip(1.0 - t ** 2, 1e-6, None))
         z = -b[:, None] * root
         gx = b[:, None] * t / (a[:, None] * root) * pixel_mm
