@@ -288,7 +288,10 @@ def test_pipeline_rotate_unwarp_beats_raw_and_rotate_on_side_poses(pipeline_unsw
     "measured miss (issue 7 claim not reached): rotate+unwarp is not the lowest on the side poses "
     "at 16 fingers (docs/evaluation/report.md, gradnet.pt of 605d101: CL-C right unwarp 12.5%, "
     "rotate+unwarp 18.8%; left unwarp 5.1%, rotate+unwarp 13.3%); on these 8 small fingers it "
-    "was with 605d101 (pooled 6.3% vs unwarp 12.5%) and is not with 374c7f1's network"))
+    "was with 605d101 (pooled 6.3% vs unwarp 12.5%) and is not with 374c7f1's network. Even with "
+    "the true shape our rotate+unwarp map is the worse one on side views (RMS position error "
+    "after a similarity fit 0.70 vs 0.52 mm for ellipsoidal, tools/bench_geometry.py --sections "
+    "synth): it differs from ellipsoidal only by its start column, the rotated apex (pad centre)"))
 def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_c(pipeline_unsw):
     """Claim (paper Table of CL-C EER): on the side poses rotate+unwarp gives the lowest EER of
     raw, unwarp, rotate and rotate+unwarp (right and left pooled)."""
