@@ -113,6 +113,17 @@ def test_blank_and_masked_images():
     assert all(m.y >= 90 and m.x >= 40 for m in t.minutiae)
 
 
+def test_iso_roundtrip_of_a_print_without_minutiae():
+    """NBIS writes a 26-byte record without a finger view and cannot read it back itself; it
+    must load as an empty template scoring 0 (a blank unwarp once crashed the report)."""
+    blank = matching.extract(np.ones((200, 200), np.float32))
+    loaded = matching.load_iso(blank.to_iso())
+    assert len(loaded) == 0
+    real = matching.extract(_fvc("101_1"))
+    assert len(real) > 10 and matching.compare(loaded, real) == 0
+    assert len(matching.load_iso(real.to_iso())) == len(real)
+
+
 def test_nfiq2_ok_and_unavailable(monkeypatch):
     q = matching.nfiq2(_fvc("101_1"), ppi=569)
     assert q.status == "ok" and 0 <= q.score <= 100

@@ -23,6 +23,7 @@ Example::
 """
 from __future__ import annotations
 
+
 import io as _io
 import os
 from dataclasses import dataclass, field
@@ -221,12 +222,26 @@ def annotate(image: ImageLike, ppi: float = PRINT_PPI, mask: np.ndarray | None =
 
 
 def load_iso(data: bytes) -> Template:
-    """Template from an ISO/IEC 19794-2:2005 record (shape unknown: (0, 0))."""
-    native = _extractor(False).load_iso_19794_2_2005(bytes(data))
+    """Template from an ISO/IEC 19794-2:2005 record (shape unknown: (0, 0)).
+
+    A print without minutiae gives NBIS's bare 26-byte record (a minutia takes 6 more bytes),
+    which NBIS writes but does not read back ("ISO template too short"): it loads as an empty
+    template that scores 0 against everything.
+    """
+    data = bytes(data)
+    if data[:4] == b"FMR\x00" and len(data) < 32:
+        return Template(minutiae=[], shape=(0, 0), native=_empty_native())
+    native = _extractor(False).load_iso_19794_2_2005(data)
     minutiae = [Minutia(int(m.x()), int(m.y()), float(m.angle()) % 360.0,
                         KIND_NAMES.get(int(m.kind().value), "ending"), float(m.reliability()))
                 for m in native.get()]
     return Template(minutiae=minutiae, shape=(0, 0), native=native)
+
+
+@lru_cache(maxsize=1)
+def _empty_native():
+    """A native NBIS template with no minutiae (from a blank print)."""
+    return extract(np.full((64, 64), 0.5, np.float32)).native
 
 
 # ----------------------------------------------------------------------------- mated pairs
