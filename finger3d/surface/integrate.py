@@ -85,20 +85,40 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     mag = cv2.multiply(gx, gx)
     mag += cv2.multiply(gy, gy)
     cv2.patchNaNs(mag, np.inf)
+    finite = mask & np.isfinite(mag)
+    if smooth_px > 0 and inner_fraction > 0:
+        # the apex: minimum of the smoothed |g|^2 over the inner cells of a 4x coarser grid,
+        # then the pixel minimum within 5 px of that cell's centre
+        mean, full, (fx, fy) = _smoothed_mean(mag, finite, smooth_px)
+        inner = _inner_region(full, erode_px, inner_fraction, fx)
+        _, _, (c, r), _ = cv2.minMaxLoc(mean, (full if inner is None else inner).view(np.uint8))
+        c, r = min(mag.shape[1] - 1, int((c + 0.5) * fx)), min(mag.shape[0] - 1, int((r + 0.5) * fy))
+        return _refine(mag, finite, c, r, 5)
+    inner = _inner_region(mask.view(np.uint8), erode_px, 0.0 if smooth_px > 0 else inner_fraction)
+    search = finite if inner is None else inner & finite
+    if not search.any():
+        search = finite
     if smooth_px > 0:
-        # the apex: minimum of the smoothed |g|^2, then the pixel minimum within 5 px of it
-        c, r = _smoothed_minimum(mag, mask, smooth_px, erode_px, inner_fraction)
-        y0, x0 = max(0, r - 5), max(0, c - 5)
-        window = (slice(y0, r + 6), slice(x0, c + 6))
-        search = mask[window] & np.isfinite(mag[window])
-        if search.any():
-            _, _, (c, r), _ = cv2.minMaxLoc(mag[window], search.view(np.uint8))
-            return int(c + x0), int(r + y0)
-        return int(c), int(r)
-    inner = _inner_region(mask.view(np.uint8), erode_px, inner_fraction)
+        # border rule only (e.g. the rotated apex, which may lie near the visible edge): the
+        # smoothed minimum brought back to full resolution, then the pixel minimum within 4 px
+        mean, _, _ = _smoothed_mean(mag, finite, smooth_px)
+        smooth = cv2.resize(mean, (mag.shape[1], mag.shape[0]), interpolation=cv2.INTER_LINEAR)
+        smooth[~finite] = np.inf
+        _, _, (c, r), _ = cv2.minMaxLoc(smooth, search.view(np.uint8))
+        return _refine(mag, search, c, r, 4)
     # first minimum in row-major order over the search region (one OpenCV pass)
-    _, _, (c, r), _ = cv2.minMaxLoc(mag, (mask if inner is None else inner).view(np.uint8))
+    _, _, (c, r), _ = cv2.minMaxLoc(mag, search.view(np.uint8))
     return int(c), int(r)
+
+
+def _refine(mag: np.ndarray, search: np.ndarray, c: int, r: int, radius: int) -> tuple[int, int]:
+    """(x, y) of the minimum of ``mag`` over ``search`` within ``radius`` px of (c, r)."""
+    y0, x0 = max(0, r - radius), max(0, c - radius)
+    window = (slice(y0, r + radius + 1), slice(x0, c + radius + 1))
+    if not search[window].any():
+        return int(c), int(r)
+    _, _, (c, r), _ = cv2.minMaxLoc(mag[window], search[window].view(np.uint8))
+    return int(c + x0), int(r + y0)
 
 
 def _inner_region(region_u8: np.ndarray, min_px: float, fraction: float,
@@ -107,6 +127,11 @@ def _inner_region(region_u8: np.ndarray, min_px: float, fraction: float,
     distance from its edge or the image border (``px`` = fine px per pixel here); None if none."""
     if min_px <= 0 and fraction <= 0:
         return region_u8.astype(bool)
+    if fraction <= 0:        # the border rule alone: erosion by a 3x3 cross, min_px times
+        kernel = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+        keep = cv2.erode(region_u8, kernel, iterations=int(round(min_px / px)),
+                         borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        return keep if keep.any() else None
     padded = cv2.copyMakeBorder(region_u8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
     dist *= np.float32(px)
@@ -114,26 +139,21 @@ def _inner_region(region_u8: np.ndarray, min_px: float, fraction: float,
     return keep if keep.any() else None
 
 
-def _smoothed_minimum(mag: np.ndarray, mask: np.ndarray, smooth_px: float, min_px: float,
-                      fraction: float) -> tuple[int, int]:
-    """(x, y) fine px of the minimum of the Gaussian mean (``smooth_px``) of ``mag`` over its
-    finite values in ``mask`` (normalised convolution), searched in the finger's inner region
-    (:func:`_inner_region`); all on a grid 4x coarser (a 10 px Gaussian needs no finer one), the
-    point returned at the centre of the coarse cell (the caller refines it on the fine grid)."""
-    finite = mask & np.isfinite(mag)
+def _smoothed_mean(mag: np.ndarray, finite: np.ndarray, smooth_px: float
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Gaussian mean (``smooth_px`` fine px) of ``mag`` over ``finite`` (normalised convolution)
+    on a grid 4x coarser (a 10 px Gaussian needs no finer one; 1e30 where nothing is near),
+    the coarse cells lying wholly in ``finite`` (uint8), and the fine px per coarse px (x, y)."""
     h, w = mag.shape
     coarse = (max(1, w // 4), max(1, h // 4))
     fx, fy = w / coarse[0], h / coarse[1]
     num = cv2.resize(np.where(finite, mag, np.float32(0)), coarse, interpolation=cv2.INTER_AREA)
     den = cv2.resize(finite.view(np.uint8).astype(np.float32), coarse, interpolation=cv2.INTER_AREA)
-    inner = _inner_region((den > 0.999).view(np.uint8), min_px, fraction, fx)
-    search = (den > 0) if inner is None else inner
-    sigma = smooth_px / fx
-    num = cv2.GaussianBlur(num, (0, 0), sigma)
-    den = cv2.GaussianBlur(den, (0, 0), sigma)
+    full = (den > 0.999).view(np.uint8)
+    num = cv2.GaussianBlur(num, (0, 0), smooth_px / fx)
+    den = cv2.GaussianBlur(den, (0, 0), smooth_px / fx)
     mean = np.divide(num, den, out=np.full_like(num, np.float32(1e30)), where=den > 1e-6)
-    _, _, (c, r), _ = cv2.minMaxLoc(mean, search.view(np.uint8))
-    return (min(w - 1, int((c + 0.5) * fx)), min(h - 1, int((r + 0.5) * fy)))
+    return mean, full, (fx, fy)
 
 
 def _cumtrapz(g: np.ndarray, axis: int) -> np.ndarray:
