@@ -284,35 +284,30 @@ def test_pipeline_rotate_unwarp_beats_raw_and_rotate_on_side_poses(pipeline_unsw
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured miss (issue 7 claim not reached): rotate+unwarp is not the lowest on the side poses "
-    "at 16 fingers (docs/evaluation/report.md, gradnet.pt of 605d101: CL-C right unwarp 12.5%, "
-    "rotate+unwarp 18.8%; left unwarp 5.1%, rotate+unwarp 13.3%); on these 8 small fingers it "
-    "was with 605d101 (pooled 6.3% vs unwarp 12.5%) and is not with 374c7f1's network. Even with "
-    "the true shape our rotate+unwarp map is the worse one on side views (RMS position error "
-    "after a similarity fit 0.70 vs 0.52 mm for ellipsoidal, tools/bench_geometry.py --sections "
-    "synth): it differs from ellipsoidal only by its start column, the rotated apex (pad centre)"))
 def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_c(pipeline_unsw):
     """Claim (paper Table of CL-C EER): on the side poses rotate+unwarp gives the lowest EER of
-    raw, unwarp, rotate and rotate+unwarp (right and left pooled)."""
+    raw, unwarp, rotate and rotate+unwarp (right and left pooled). With the 17 Dec weights on
+    these 8 small fingers: raw 25.0%, unwarp 5.5%, rotate 18.8%, rotate+unwarp 1.6% (default
+    report, 12 fingers: right 8.33 vs 7.64%, left 8.33 vs 7.74%). It failed with the 14 Dec
+    weights; even with the true shape our rotate+unwarp map is the worse one on side views
+    (0.70 vs 0.52 mm RMS after a similarity fit, tools/bench_geometry.py --sections synth): it
+    differs from ellipsoidal only by its start column, the rotated apex."""
     side = V.eer_table("side", pipeline_unsw.cl_c.scored, {"side": ["right", "left"]})
+    print("\nCL-C side poses, EER %:", side.as_dict())
     best = side.value("side", "rotate+unwarp")
     for c in ("raw", "unwarp", "rotate"):
         assert best < side.value("side", c), side.as_dict()
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured miss (issue 7 claim not reached) with gradnet.pt of 605d101: on CL-CL pose pairs "
-    "with a side pose rotate+unwarp is not the lowest; 8 small fingers: raw 29.2%, unwarp 12.7%, "
-    "rotate 28.5%, rotate+unwarp 16.8% (374c7f1's network passes here); 16 fingers "
-    "(docs/evaluation/report.md) side pairs: unwarp 12.50%, rotate+unwarp 12.46%; all CL-CL: unwarp 11.1%, "
-    "rotate+unwarp 12.2% (rotating by the estimated roll alone raises front-front EER from 0% to "
-    "25% on the small set)"))
 def test_pipeline_rotate_unwarp_lowest_on_side_poses_cl_cl(pipeline_unsw):
+    """Same claim on CL-CL pose pairs with a side pose, pooled. 17 Dec weights, 8 small fingers:
+    raw 28.7%, unwarp 14.6%, rotate 28.6%, rotate+unwarp 10.5% (the default report's 12 fingers
+    miss it by one pair: 12.50 vs 12.12%)."""
     t = pipeline_unsw.cl_cl
     side = [g for g in t.row_groups if g not in ("all", "front-front")]
     pooled = V.eer_table("side", t.scored, {"side": side})
+    print("\nCL-CL pairs with a side pose, EER %:", pooled.as_dict())
     best = pooled.value("side", "rotate+unwarp")
     for c in ("raw", "unwarp", "rotate"):
         assert best < pooled.value("side", c), pooled.as_dict()
@@ -379,12 +374,13 @@ def test_ds1_unwarp_raises_genuine_scores(ds1_result):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "known miss (issue 7): over all views the median genuine score lands among the side views' "
-    "(1, 2: medians 13-25 for every method, three of their 18 photos fail preprocessing), where "
-    "raw and unwarp trade places between runs: 20 vs 23, then 27 vs 23"))
 def test_ds1_unwarp_raises_genuine_scores_all_views(ds1_result):
+    """Over all three views the median genuine score rises with the ellipsoidal unwarp: 27 -> 30
+    with the 17 Dec weights (view 0 62 -> 69; the side views 1 and 2 stay near the impostor
+    level, 15-22, three of their 18 photos fail preprocessing). With the 14 Dec weights it was
+    27 vs 26, a miss."""
     med = ds1_result.median_genuine
+    print("\nds1 median genuine:", med)
     assert med["all"]["unwarp"] > med["all"]["raw"]
 
 
