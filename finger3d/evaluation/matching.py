@@ -23,7 +23,6 @@ Example::
 """
 from __future__ import annotations
 
-
 import io as _io
 import os
 from dataclasses import dataclass, field
