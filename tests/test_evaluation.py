@@ -367,7 +367,8 @@ def test_ds1_unwarp_raises_genuine_scores(ds1_result):
     """Issue 7 on real photos, front view: the ellipsoidal unwarp raises the median genuine
     score over raw. It did not (23 vs 28, all views 7 vs 3) while the device prints went to
     mindtct unenhanced (14-47 minutiae on several, genuine ~0 whatever the probe); after the
-    fix, shipped weights: raw 61-62 -> unwarp 72-76 over two runs (README "Results")."""
+    fix: raw 61-62 -> unwarp 72-76 with the 14 Dec weights, 62 -> 69 with the 17 Dec ones
+    (README "Results")."""
     med = ds1_result.median_genuine
     assert med["view 0"]["unwarp"] > med["view 0"]["raw"]
     assert med["view 0"]["raw"] >= 40          # was 23 with the flat device prints
