@@ -125,8 +125,26 @@ def test_synthetic_unwarp_accuracy_order(synth_views):
             errs[view, method] = _uv_error(r, t, valid)
     for view in ("left", "right"):
         assert errs[view, "ellipsoidal"] < errs[view, "cylindrical"] < errs[view, "raw"] - 0.1, errs
-        assert errs[view, "rotate+unwarp"] < errs[view, "raw"] - 0.1, errs
+        # the rotated camera's start column follows the pad centre (measured 0.26 / 0.22 mm vs
+        # ellipsoidal 0.44 / 0.49 mm; 0.70 mm when the seam was a straight source column)
+        assert errs[view, "rotate+unwarp"] < 0.75 * errs[view, "ellipsoidal"], errs
     assert errs["front", "ellipsoidal"] < 0.6 * errs["front", "raw"], errs
+    assert abs(errs["front", "rotate+unwarp"] - errs["front", "ellipsoidal"]) < 0.03, errs
+
+
+@pytest.mark.slow
+def test_synthetic_rotate_unwarp_known_roll(synth_views):
+    """With the rig's known +-45 deg roll (the paper's protocol) rotate+unwarp beats ellipsoidal
+    on both side views (measured 0.28 / 0.23 mm vs 0.44 / 0.49 mm)."""
+    from finger3d.config import UnwarpConfig
+
+    for view, roll in (("left", -45.0), ("right", 45.0)):
+        prep, t, valid, _ = synth_views[view]
+        ell = unwarp(prep.image, t["gradient"], valid, "ellipsoidal")
+        ru = unwarp(prep.image, t["gradient"], valid, "rotate+unwarp", UnwarpConfig(roll_deg=roll),
+                    depth=t["depth"])
+        assert ru.roll_deg == roll
+        assert _uv_error(ru, t, valid) < 0.75 * _uv_error(ell, t, valid), view
 
 
 @pytest.mark.slow

@@ -39,9 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", type=Path, default=None, help="network weights (pipeline source)")
     parser.add_argument("--fingers", type=int, default=None,
                         help="use only the first N fingers of the synthetic set (default: all)")
+    parser.add_argument("--roll", choices=("rig", "estimated"), default="rig",
+                        help="roll of the rotate methods: the rig's known camera angles (front 0, "
+                             "right +45, left -45 deg; the paper's protocol) or estimated from "
+                             "each reconstructed shape (default: rig)")
 
 
-def _source(name: str, contact_scale: float, weights: Path | None):
+def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "rig"):
     from ..evaluation import verification as v
 
     if name == "truth-uv":
@@ -53,9 +57,10 @@ def _source(name: str, contact_scale: float, weights: Path | None):
         from ..config import PipelineConfig
         cfg = PipelineConfig()
         config = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, weights=weights))
+    pose_roll = v.POSE_ROLL_DEG if roll == "rig" else None
     if name == "oracle":
-        return v.OracleSource(config=config, contact_scale=contact_scale)
-    return v.PipelineSource(config=config, contact_scale=contact_scale)
+        return v.OracleSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll)
+    return v.PipelineSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                                                      "impostor": int(i.size)})
             return 0
         if args.protocol == "ds1":
-            src = _source(args.source, v.DS1_SIRE_SCALE, args.weights)
+            src = _source(args.source, v.DS1_SIRE_SCALE, args.weights, args.roll)
             res = v.ds1_experiment(src, args.data or v.DS1_ROOT, methods or v.MATCHING_METHODS, runner)
             tables.append(("ds1", res.table, None))
             print(rp.ds1_markdown(res))
@@ -93,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             if args.data is None:
                 raise ConfigError(f"eval-match {args.protocol} needs --data (a folder with manifest.csv)")
             samples = first_fingers(load_manifest(args.data), args.fingers)
-            src = _source(args.source, 1.0, args.weights)
+            src = _source(args.source, 1.0, args.weights, args.roll)
             default = {"unsw": v.MATCHING_METHODS, "cl2c": ("raw", "ellipsoidal"),
                        "unwarp": v.UNWARP_METHODS}[args.protocol]
             if args.source == "truth-uv":

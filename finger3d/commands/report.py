@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(SKIPPABLE)}")
     parser.add_argument("--weights", type=Path, default=None,
                         help="network weights for the pipeline source (default: assets/weights/gradnet.pt)")
+    parser.add_argument("--roll", choices=("rig", "estimated"), default="rig",
+                        help="roll of the rotate methods on the UNSW-like set: the rig's known "
+                             "camera angles (the paper's protocol) or estimated from each shape")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         if n is not None and n < 2:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 2, got {n}")
     kw = dict(workers=args.workers, scheduler=args.scheduler, data_dir=args.data, weights=args.weights,
-              skip=skip,
+              skip=skip, roll=args.roll,
               command_line="finger3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.sources is not None:
         kw["sources"] = tuple(x for x in args.sources.split(",") if x)

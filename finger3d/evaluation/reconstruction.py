@@ -67,6 +67,7 @@ class CaptureErrors:
     dep_w: float = float("nan")
     dep_full: float = float("nan")   # depth RMSE over the whole region (no margin removed)
     dep_aligned: float = float("nan")  # depth RMSE after removing the best constant offset
+    dep_tilt: float = float("nan")   # depth RMSE after removing the best plane (offset + tilt)
     pixels: int = 0
     seconds: float = float("nan")    # method time (network / baseline + integration)
 
@@ -95,6 +96,20 @@ def _nearest_in(mask: np.ndarray, xy: tuple[float, float]) -> tuple[int, int]:
     ys, xs = np.nonzero(mask)
     i = int(np.argmin((xs - xy[0]) ** 2 + (ys - xy[1]) ** 2))
     return int(xs[i]), int(ys[i])
+
+
+def tilt_aligned_rmse(diff: np.ndarray, region: np.ndarray) -> float:
+    """RMS (mm) of the depth difference ``diff`` over ``region`` after removing its least-squares
+    plane a x + b y + c (x, y in mm): the error up to a small rigid tilt of the whole finger, i.e.
+    up to its pitch and roll, which ridge foreshortening barely shows (a 5 deg pitch changes the
+    projected period by 0.4%)."""
+    ys, xs = np.nonzero(region)
+    if ys.size < 3:
+        return float("nan")
+    a = np.stack([xs * PIXEL_MM, ys * PIXEL_MM, np.ones(xs.size)], 1)
+    d = diff[ys, xs].astype(np.float64)
+    coef, *_ = np.linalg.lstsq(a, d, rcond=None)
+    return float(np.sqrt(np.mean((d - a @ coef) ** 2)))
 
 
 def capture_errors(truth: dict[str, np.ndarray], gradient: np.ndarray, depth: np.ndarray,
@@ -126,6 +141,7 @@ def capture_errors(truth: dict[str, np.ndarray], gradient: np.ndarray, depth: np
     res.dep_full = float(np.sqrt(np.mean(de[valid])))
     diff = (depth - d_true)[region]
     res.dep_aligned = float(np.sqrt(np.mean((diff - diff.mean()) ** 2)))
+    res.dep_tilt = tilt_aligned_rmse(depth - d_true, region)
     if orientation is not None:
         ok = region & np.isfinite(orientation)
         d = np.abs(orientation - truth["orientation"]) % 180.0
@@ -294,7 +310,7 @@ def summarise(results: list[CaptureErrors]) -> dict[tuple[str, str], dict[str, f
                 continue
             d = {k: float(np.nanmean([getattr(r, k) for r in sel]))
                  if np.isfinite([getattr(r, k) for r in sel]).any() else float("nan")
-                 for k in KEYS_AVG + KEYS_W + ("dep_full", "dep_aligned", "seconds")}
+                 for k in KEYS_AVG + KEYS_W + ("dep_full", "dep_aligned", "dep_tilt", "seconds")}
             d["n"] = len(sel)
             out[(m, pose)] = d
     return out
@@ -324,14 +340,16 @@ def format_table(results: list[CaptureErrors], title: str = "") -> str:
     lines.append("")
     lines.append("Depth RMSE (mm) by method, 3 px margin removed, paper protocol (truth re-zeroed at "
                  "the integration start point); 'aligned' = best constant offset removed; "
+                 "'tilt' = best plane removed (error up to the finger's pitch and roll); "
                  "'full' = no margin removed:")
     lines.append(f"{'method':<20}{'front':>8}{'side':>8}{'all':>8}{'front al.':>10}"
-                 f"{'side al.':>10}{'all full':>10}{'s/img':>8}")
+                 f"{'side al.':>10}{'front tilt':>11}{'side tilt':>10}{'all full':>10}{'s/img':>8}")
     for m in dict.fromkeys(k[0] for k in s):
         g = lambda pose, key: s.get((m, pose), {}).get(key, float("nan"))  # noqa: E731
         lines.append(f"{m:<20}{_f(g('front', 'dep'), 3):>8}{_f(g('side', 'dep'), 3):>8}"
                      f"{_f(g('all', 'dep'), 3):>8}{_f(g('front', 'dep_aligned'), 3):>10}"
-                     f"{_f(g('side', 'dep_aligned'), 3):>10}{_f(g('all', 'dep_full'), 3):>10}"
+                     f"{_f(g('side', 'dep_aligned'), 3):>10}{_f(g('front', 'dep_tilt'), 3):>11}"
+                     f"{_f(g('side', 'dep_tilt'), 3):>10}{_f(g('all', 'dep_full'), 3):>10}"
                      f"{_f(g('all', 'seconds'), 2):>8}")
     if ("ours", "front") in s or ("ours", "side") in s:
         tg = []

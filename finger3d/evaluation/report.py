@@ -231,6 +231,7 @@ class ReportConfig:
     command_line: str = ""
     full: bool = False
     budget_s: float = 1200.0         # the run-time goal of the default size (issue 7), s
+    roll: str = "rig"                # rotate methods: "rig" (known +-45 deg, paper) | "estimated"
     synth_config: Any = None         # finger3d.synth.SynthConfig of the sets (None: defaults)
 
     @classmethod
@@ -398,7 +399,8 @@ class StageClock:
         return {k: float(sum(d[k] for d in self.stages.values())) for k in keys}
 
 
-def _eval_cmd(protocol: str, data: Path | None, n: int | None, source: str, weights: Path | None) -> str:
+def _eval_cmd(protocol: str, data: Path | None, n: int | None, source: str, weights: Path | None,
+              roll: str = "rig") -> str:
     parts = ["finger3d eval-match", protocol]
     if data is not None:
         parts += ["--data", str(data)]
@@ -407,6 +409,8 @@ def _eval_cmd(protocol: str, data: Path | None, n: int | None, source: str, weig
     parts += ["--source", source]
     if weights is not None and source == "pipeline":
         parts += ["--weights", str(weights)]
+    if roll != "rig":
+        parts += ["--roll", roll]
     parts += ["--out", "DIR"]
     return "`" + " ".join(parts) + "`"
 
@@ -432,13 +436,14 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
     ok_pipe, why = pipeline_available(pcfg)
     w_info = weights_info(pcfg)   # read once, at the start: the file may be replaced during a run
     sources: dict[str, Any] = {}
+    pose_roll = V.POSE_ROLL_DEG if cfg.roll == "rig" else None
     if "pipeline" in cfg.sources:
         if ok_pipe:
-            sources["pipeline"] = V.PipelineSource(config=pcfg if cfg.weights else None)
+            sources["pipeline"] = V.PipelineSource(config=pcfg if cfg.weights else None, pose_roll=pose_roll)
         else:
             log(f"pipeline unavailable ({why}); its rows are skipped")
     if "oracle" in cfg.sources:
-        sources["oracle"] = V.OracleSource()
+        sources["oracle"] = V.OracleSource(pose_roll=pose_roll)
 
     runner = V.Runner(cfg.workers, cfg.scheduler, pipeline_config=pcfg)
     clock = StageClock(runner)
@@ -587,8 +592,10 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                   f"rows 'probe pose-reference pose' ({gcl} genuine, {icl} impostor). Pair lists: "
                   f"`pairs/unsw_cl_c.csv`, `pairs/unsw_cl_cl.csv`; every pair with every method's score: "
                   f"`unsw_<source>_cl_c_scores.csv`, `unsw_<source>_cl_cl_scores.csv`. Rotation of the "
-                  f"rotate methods: the roll estimated from the reconstructed shape (the paper used the "
-                  f"known +-45 deg).", "")
+                  f"rotate methods: " + ("the rig's known camera angles, 0 / +45 / -45 deg (the paper's "
+                  f"protocol; `--roll estimated` estimates it from each reconstructed shape)."
+                  if cfg.roll == "rig" else "the roll estimated from each reconstructed shape (the "
+                  f"paper used the known +-45 deg)."), "")
             for name, tp in unsw_templates.items():
                 if name == "truth-uv" or "unsw" in cfg.skip:
                     continue
@@ -602,7 +609,7 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                 ck = claim_checks(res.cl_c, res.cl_cl, tp.label) + goal_checks(res.cl_c, res.cl_cl, tp.label)
                 checks.extend(ck)
                 s.add(f"### Source: {tp.label}", "",
-                      f"Alone: {_eval_cmd('unsw', unsw_dir, cfg.n_unsw, name, cfg.weights)}. "
+                      f"Alone: {_eval_cmd('unsw', unsw_dir, cfg.n_unsw, name, cfg.weights, cfg.roll)}. "
                       f"Failed samples (their pairs score 0): {len(tp.errors)}.", "",
                       "Contactless-contact EER (%):", "", markdown_table(res.cl_c, PAPER_CL_C), "",
                       "Contactless-contactless EER (%):", "", markdown_table(res.cl_cl, PAPER_CL_CL), "",
@@ -778,7 +785,7 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
             t0 = clock.start()
             try:
                 items = gallery_items(unsw_samples, "pipeline" if "pipeline" in sources else "oracle",
-                                      config=pcfg if cfg.weights else None)
+                                      config=pcfg if cfg.weights else None, pose_roll=pose_roll)
                 paths = plot_gallery(items, figs / "gallery", "raw photo, prints by method, depth, depth error")
                 _fig(s, paths, out, "Gallery: a front and a side capture")
             except Exception as exc:  # noqa: BLE001
@@ -794,8 +801,10 @@ def dataclass_dict(obj) -> dict:
     return dataclasses.asdict(obj)
 
 
-def gallery_items(samples, source_name: str = "oracle", n: int = 2, config=None) -> list[dict[str, np.ndarray]]:
-    """Panels for the gallery: the first front and the first right-pose capture."""
+def gallery_items(samples, source_name: str = "oracle", n: int = 2, config=None,
+                  pose_roll=None) -> list[dict[str, np.ndarray]]:
+    """Panels for the gallery: the first front and the first right-pose capture (rotate
+    methods with ``pose_roll[view]`` when given, see ``verification.with_pose_roll``)."""
     from . import verification as V
     from ..groundtruth import truth_to_preprocessed
     from ..io import read_image
@@ -811,7 +820,7 @@ def gallery_items(samples, source_name: str = "oracle", n: int = 2, config=None)
         it: dict[str, np.ndarray] = {f"photo ({s.view})": img}
         if source_name == "pipeline":
             import finger3d
-            rec = finger3d.reconstruct(s.image, config)
+            rec = finger3d.reconstruct(s.image, V.with_pose_roll(config, s, pose_roll))
             for m in ("raw", "ellipsoidal", "rotate", "rotate+unwarp"):
                 it[V.LABELS[m]] = rec.unwarp(m).image
             it["depth (estimated)"] = rec.depth
@@ -822,7 +831,7 @@ def gallery_items(samples, source_name: str = "oracle", n: int = 2, config=None)
                 est = rec.depth - np.nanmin(rec.depth)
                 it["error |est - true|"] = np.abs(est - it["depth (true)"])
         else:
-            prints = V.OracleSource()(s, ("raw", "ellipsoidal", "rotate", "rotate+unwarp"))
+            prints = V.OracleSource(pose_roll=pose_roll)(s, ("raw", "ellipsoidal", "rotate", "rotate+unwarp"))
             for m, p in prints.items():
                 it[V.LABELS[m] + " (oracle)"] = p.image
         items.append(it)

@@ -19,6 +19,7 @@ Entry points: :func:`fvc_validation`, :func:`unsw_experiment`, :func:`cl2c_exper
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -95,6 +96,19 @@ def contact_print(sample: Sample, scale: float = 1.0, device_clahe_clip: float |
     return PrintOut(img, mask, 0.0)
 
 
+def with_pose_roll(config: Any, sample: Sample, pose_roll: Mapping[str, float] | None) -> Any:
+    """The pipeline config for ``sample``: the roll of its pose (``pose_roll[sample.view]``, deg)
+    fixed for the rotate methods when given (a rig's known camera angles, as the paper used for
+    UNSW), else ``config`` unchanged (None = defaults: the roll estimated from the shape)."""
+    from ..config import PipelineConfig
+
+    if not pose_roll or sample.view not in pose_roll:
+        return config
+    config = config or PipelineConfig()
+    return dataclasses.replace(config, unwarp=dataclasses.replace(
+        config.unwarp, roll_deg=float(pose_roll[sample.view])))
+
+
 def _unwarp_out(res) -> PrintOut:
     return PrintOut(np.asarray(res.image, np.float32), np.asarray(res.mask, bool), float(res.seconds))
 
@@ -117,6 +131,7 @@ class PipelineSource:
     config: Any = None
     contact_scale: float = 1.0
     label: str = "pipeline (network)"
+    pose_roll: Mapping[str, float] | None = None
 
     def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
         if sample.kind == "contact":
@@ -124,7 +139,7 @@ class PipelineSource:
             return {m: p for m in methods}
         import finger3d
 
-        rec = finger3d.reconstruct(sample.image, self.config)
+        rec = finger3d.reconstruct(sample.image, with_pose_roll(self.config, sample, self.pose_roll))
         return {m: _timed(lambda: rec.unwarp(m)) for m in methods}
 
 
@@ -138,6 +153,7 @@ class OracleSource:
     config: Any = None
     contact_scale: float = 1.0
     label: str = "oracle (true shape)"
+    pose_roll: Mapping[str, float] | None = None
 
     def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
         if sample.kind == "contact":
@@ -151,7 +167,7 @@ class OracleSource:
 
         if not sample.truth:
             raise ValueError(f"{sample.key}: the oracle needs ground truth")
-        cfg = self.config or PipelineConfig()
+        cfg = with_pose_roll(self.config, sample, self.pose_roll) or PipelineConfig()
         prep = preprocess(read_image(sample.image), cfg.preprocess)
         tp = truth_to_preprocessed(load_truth(sample.truth), prep)
         mask = tp["valid"] if "valid" in tp else (tp["mask"] & prep.mask)

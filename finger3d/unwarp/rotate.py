@@ -19,8 +19,8 @@ import numpy as np
 import scipy.ndimage as ndi
 
 from ..units import PIXEL_MM
-from .arclength import forward_ellipsoidal
-from .maps import make_monotone
+from .arclength import arc_step, arc_v
+from .maps import cumulative_arc, make_monotone
 
 
 def estimate_roll(depth: np.ndarray, mask: np.ndarray, central_fraction: float = 0.6,
@@ -136,19 +136,61 @@ def rotated_start_point(gradient: np.ndarray, mask: np.ndarray, roll_deg: float)
     return find_start_point(pr, qr, ok, inner_fraction=0.0)
 
 
+def rotated_seam(depth: np.ndarray, mask: np.ndarray, roll_deg: float,
+                 start: tuple[int, int], median_rows: int = 15, smooth_rows: float = 5.0) -> np.ndarray:
+    """Source x (fractional px, one per row) of the rotated camera's start column.
+
+    The rotated view's column through the start point is the curve X'(x, y) = X'(start) on the
+    source (X' = x cos(phi) + Z sin(phi), phi = -roll, mm). Per row, the crossing inside the mask
+    nearest the start column is taken (linear interpolation between the two pixels); rows without
+    one take the seam of the nearest rows; a running median then a Gaussian over rows
+    (``median_rows`` rows, sigma ``smooth_rows`` rows) remove the jitter of a noisy depth.
+    """
+    h, w = mask.shape
+    z = _extended_depth(depth, mask)
+    xr, _ = rotate_points(np.arange(w)[None, :] * PIXEL_MM, z, -roll_deg)
+    sx, sy = int(start[0]), int(start[1])
+    d = xr - xr[sy, sx]
+    a, b = d[:, :-1], d[:, 1:]
+    inside = mask[:, :-1] & mask[:, 1:]
+    cross = inside & (a <= 0) & (b > 0)
+    dist = np.where(cross, np.abs(np.arange(w - 1)[None, :] - sx), np.inf)
+    col = np.argmin(dist, axis=1)
+    rows = np.arange(h)
+    found = np.isfinite(dist[rows, col])
+    if not found.any():
+        return np.full(h, float(sx))
+    a0, b0 = a[rows, col], b[rows, col]
+    x = col + np.where(found, -a0 / np.where(found, b0 - a0, 1.0), 0.0)
+    seam = np.interp(rows, rows[found], x[found])
+    if median_rows > 1:
+        seam = ndi.median_filter(seam, median_rows, mode="nearest")
+    if smooth_rows > 0:
+        seam = ndi.gaussian_filter1d(seam, smooth_rows, mode="nearest")
+    return seam
+
+
 def forward_rotate_unwarp(depth: np.ndarray, gradient: np.ndarray, mask: np.ndarray, roll_deg: float,
                           start: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rotate by ``-roll_deg``, then Algorithm 3 on the rotated surface; dense (u, v) in mm.
 
-    A rotation about the vertical axis maps every image row (a plane y = const) onto itself and
-    preserves lengths, so the horizontal arc length of the rotated surface is the arc length
-    along the *source* row; only its origin moves, to the rotated surface's start point (its
-    minimum-gradient point, :func:`rotated_start_point`). Measuring it on the source keeps the
-    part of the surface that the rotated view would hide (a re-projected depth map folds there).
-    The vertical arc length is taken along the source columns from that start row (on the
-    near-cylindrical finger shaft the rotated camera's columns trace the same lines).
-    ``depth`` and ``start`` are unused (kept for a uniform signature).
+    Algorithm 3 in the rotated view measures the horizontal arc length along each row from the
+    rotated camera's start column (through the rotated surface's minimum-gradient point,
+    :func:`rotated_start_point`). A rotation about the vertical axis maps every image row (a
+    plane y = const) onto itself and preserves lengths, so that arc length is the arc length
+    along the *source* row, from where the row meets that column: the curve
+    :func:`rotated_seam` on the source, which bends where the depth changes along the finger (the
+    tip). Measuring it on the source keeps the part of the surface that the rotated view would
+    hide (a re-projected depth map folds there). The vertical arc length is taken along the
+    source columns from the start row. ``start`` is unused (kept for a uniform signature).
     """
-    from .arclength import forward_ellipsoidal
-
-    return forward_ellipsoidal(gradient, mask, rotated_start_point(gradient, mask, roll_deg))
+    rstart = rotated_start_point(gradient, mask, roll_deg)
+    seam = rotated_seam(depth, mask, roll_deg, rstart)
+    h, w = mask.shape
+    cum = cumulative_arc(arc_step(gradient[0], mask), 0, axis=1)
+    col = np.clip(np.floor(seam).astype(np.intp), 0, w - 2)
+    frac = (np.clip(seam, 0, w - 1) - col).astype(np.float32)
+    rows = np.arange(h)
+    base = cum[rows, col] * (1 - frac) + cum[rows, col + 1] * frac
+    u = cum - (base - np.float32(rstart[0] * PIXEL_MM))[:, None]
+    return u, arc_v(gradient[1], mask, rstart)
