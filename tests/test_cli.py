@@ -44,6 +44,17 @@ def test_unknown_unwarp_method_is_a_config_error(tmp_path, capsys):
     assert "unknown unwarp method 'bogus'" in capsys.readouterr().err
 
 
+def test_roll_option_sets_the_rotate_methods_roll(capsys):
+    from finger3d.commands.run import config_from_args
+
+    args = build_parser().parse_args(["run", "x.png", "--out", "o", "--roll", "45"])
+    assert config_from_args(args).unwarp.roll_deg == 45.0
+    args = build_parser().parse_args(["run", "x.png", "--out", "o"])
+    assert config_from_args(args).unwarp.roll_deg is None
+    code = main(["run", str(contactless_sample()), "--out", "o", "--roll", "120"])
+    assert code == 2 and "--roll must be between -90 and 90 deg" in capsys.readouterr().err
+
+
 @pytest.fixture(scope="module")
 def run_out(tmp_path_factory, weights):
     out = tmp_path_factory.mktemp("run")

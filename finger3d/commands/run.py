@@ -32,6 +32,10 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads for the network")
     parser.add_argument("--max-megapixels", type=float, default=None,
                         help="refuse input images above this size (default 50 MP)")
+    parser.add_argument("--roll", type=float, default=None, metavar="DEG",
+                        help="roll of the finger about its axis for the rotate methods (deg, + = the "
+                             "camera sees more of the finger's right side, e.g. a rig's +45 deg side "
+                             "camera); default: estimated from the reconstructed shape")
     parser.add_argument("--no-mesh", action="store_true", help="do not write mesh.ply / mesh.glb")
     parser.add_argument("--no-minutiae", action="store_true", help="do not extract NBIS minutiae")
     parser.add_argument("--no-nfiq2", action="store_true", help="do not compute NFIQ2 quality")
@@ -56,6 +60,10 @@ def config_from_args(args: argparse.Namespace) -> PipelineConfig:
             raise ConfigError(f"--max-megapixels must be > 0, got {args.max_megapixels:g}")
         cfg = dataclasses.replace(cfg, preprocess=dataclasses.replace(cfg.preprocess,
                                                                      max_megapixels=args.max_megapixels))
+    if args.roll is not None:
+        if not -90.0 < args.roll < 90.0:
+            raise ConfigError(f"--roll must be between -90 and 90 deg, got {args.roll:g}")
+        cfg = dataclasses.replace(cfg, unwarp=dataclasses.replace(cfg.unwarp, roll_deg=args.roll))
     return cfg
 
 
