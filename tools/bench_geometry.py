@@ -56,6 +56,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from finger3d.surface.integrate import integrate  # noqa: E402
 from finger3d.surface.silhouette import shape_from_silhouette  # noqa: E402
 from finger3d.units import PIXEL_MM, PRINT_PIXEL_MM  # noqa: E402
+from finger3d.config import UnwarpConfig  # noqa: E402
 from finger3d.unwarp import METHODS, unwarp  # noqa: E402
 
 DS1_PIXEL_MM = 1.16 * 0.5 / 9.1  # ds1 raw px ~1.16 device px, device period 9.1 px = 0.5 mm
@@ -317,12 +318,12 @@ def load_samples(folder: Path) -> dict[tuple[str, str], dict[str, tuple[np.ndarr
     return sets
 
 
-def to_prep_frame(img: np.ndarray, truth) -> tuple:
-    """Preprocess the image; truth maps (and uv) in the preprocessed frame."""
+def to_prep_frame(img: np.ndarray, truth, prep=None) -> tuple:
+    """Preprocess the image (unless ``prep`` is given); truth maps (and uv) in its frame."""
     from finger3d.groundtruth import truth_to_preprocessed
     from finger3d.preprocess import preprocess, to_preprocessed
 
-    prep = preprocess(img.astype(np.float32) / 255.0)
+    prep = preprocess(img.astype(np.float32) / 255.0) if prep is None else prep
     t = truth_to_preprocessed(truth, prep)
     uv = np.stack([to_preprocessed(np.where(truth.mask, truth.uv[k], np.nan).astype(np.float32),
                                    prep.transform, prep.shape) for k in range(2)])
@@ -330,11 +331,19 @@ def to_prep_frame(img: np.ndarray, truth) -> tuple:
     return prep, t, uv, valid
 
 
-def section_synth(folder: Path, runs: int) -> None:
+RIG = "rotate+unwarp@rig"     # rotate+unwarp with the rig's known +-45 deg roll (side views)
+SYNTH_METHODS = METHODS + (RIG,)
+
+
+def section_synth(folder: Path, runs: int, shape: str = "true") -> None:
+    """Integration (true gradient) and unwarping accuracy vs the generator's uv. ``shape``: the
+    unwarps use the true gradient and depth ("true"), or the pipeline's network gradient and
+    integrated depth on the pipeline's mask ("network"; integration rows then skipped)."""
     from finger3d.ridges import period_spread
 
     sets = load_samples(folder)
-    print(f"== synthetic samples in {folder}: {sum(len(v) for v in sets.values())} views ==")
+    print(f"== synthetic samples in {folder}: {sum(len(v) for v in sets.values())} views, "
+          f"{shape} shape ==")
     table: dict[tuple[str, str], list[float]] = {}
     spread: dict[tuple[str, str], list[float]] = {}
     ints: dict[str, list[tuple[float, float]]] = {"two_path": [], "least_squares": []}
@@ -342,20 +351,31 @@ def section_synth(folder: Path, runs: int) -> None:
     sspread: dict[tuple[str, str], list[float]] = {}
     for (finger, cap), views in sets.items():
         for view, (img, truth) in views.items():
-            prep, t, uv, valid = to_prep_frame(img, truth)
-            g = t["gradient"]
+            if shape == "network":
+                from finger3d.pipeline import reconstruct
+
+                rec = reconstruct(img.astype(np.float32) / 255.0)
+                prep, t, uv, valid = to_prep_frame(img, truth, rec.prep)
+                g, depth, umask = rec.gradient, rec.depth, rec.mask
+            else:
+                prep, t, uv, valid = to_prep_frame(img, truth)
+                g, depth, umask = t["gradient"], t["depth"], valid
             no_margin = ndi.binary_erosion(valid, iterations=3)
-            for method in ints:
+            for method in ints if shape == "true" else ():
                 r = integrate(g[0], g[1], valid, method)
                 tz = t["depth"] - t["depth"][r.start_xy[1], r.start_xy[0]]
                 ints[method].append((rmse(r.depth, tz, valid), rmse(r.depth, tz, no_margin)))
             pose = "front" if view == "front" else "side"
             line = []
             results = {}
-            for method in METHODS:
-                r = unwarp(prep.image, g, valid, method, depth=t["depth"])
+            rig_roll = {"left": -45.0, "right": 45.0}.get(view)
+            for method in SYNTH_METHODS:
+                if method == RIG and rig_roll is None:
+                    continue
+                cfg = UnwarpConfig(roll_deg=rig_roll) if method == RIG else None
+                r = unwarp(prep.image, g, umask, method.split("@")[0], cfg, depth=depth)
                 results[method] = r
-                ok = valid & np.isfinite(r.u)
+                ok = valid & umask & np.isfinite(r.u)
                 e = similarity_rms_mm(r.u, r.v, uv[0], uv[1], ok)
                 ps = period_spread(r.image, r.mask)
                 table.setdefault((method, pose), []).append(e)
@@ -365,9 +385,10 @@ def section_synth(folder: Path, runs: int) -> None:
                     np_stats.append((r.seconds, r.energy_initial, r.energy))
             roll = truth.meta.get("pose", {}).get("roll_deg")
             print(f"{finger} {cap} {view:5s} (roll {roll:+.1f}) uv RMS mm: " + " ".join(line))
-            for method, x in surface_spread(results, valid).items():
+            same = {k: r for k, r in results.items() if k != RIG}   # comparable with earlier runs
+            for method, x in surface_spread(same, valid).items():
                 sspread.setdefault((method, pose), []).append(x)
-    for method in ints:
+    for method in ints if shape == "true" else ():
         a = np.array(ints[method])
         print(f"integrate {method:14s} true gradient, preprocessed frame, median over views: "
               f"whole {np.median(a[:, 0]):.5f} mm  no-margin {np.median(a[:, 1]):.5f} mm  "
@@ -375,15 +396,15 @@ def section_synth(folder: Path, runs: int) -> None:
     print("unwarp accuracy: median RMS position error (mm) after a similarity fit vs true uv")
     for pose in ("front", "side"):
         print(f"  {pose:5s} " + "  ".join(f"{m}={np.median(table[(m, pose)]):.3f}"
-                                         for m in METHODS if (m, pose) in table))
+                                         for m in SYNTH_METHODS if (m, pose) in table))
     print("period spread (CV of the local ridge period), median")
     for pose in ("front", "side"):
         print(f"  {pose:5s} " + "  ".join(f"{m}={np.median(spread[(m, pose)]):.4f}"
-                                         for m in METHODS if (m, pose) in spread))
+                                         for m in SYNTH_METHODS if (m, pose) in spread))
     print("period spread over the same surface points (CV), median")
     for pose in ("front", "side"):
         print(f"  {pose:5s} " + "  ".join(f"{m}={np.nanmedian(sspread[(m, pose)]):.4f}"
-                                         for m in METHODS if (m, pose) in sspread))
+                                         for m in SYNTH_METHODS if (m, pose) in sspread))
     if np_stats:
         a = np.array(np_stats)
         print(f"nonparametric: median wall {np.median(a[:, 0]):.2f} s, energy "
@@ -557,6 +578,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ds1", type=Path, default=ROOT / "assets" / "real" / "ds1" / "raw")
     ap.add_argument("--sections", default="timing,synth,sfs,ds1",
                     help="comma list of timing, pipeline, inversion, synth, sfs, ds1")
+    ap.add_argument("--shape", choices=("true", "network"), default="true",
+                    help="synth section: unwarp with the true shape or the pipeline's network shape")
     ap.add_argument("--baseline", default=None, metavar="REV",
                     help="also time finger3d/unwarp and surface/integrate.py of this git revision")
     ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "ds1_silhouette_depth.png")
@@ -572,7 +595,7 @@ def main(argv=None) -> int:
     if "inversion" in sections:
         section_inversion(args.samples)
     if "synth" in sections:
-        section_synth(args.samples, args.runs)
+        section_synth(args.samples, args.runs, args.shape)
     if "sfs" in sections:
         section_sfs(args.samples)
     if "ds1" in sections:
