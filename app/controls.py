@@ -41,6 +41,13 @@ class Controls:
                                    initial_value=float(pre.central_disk_fraction))
         self.integration = gui.add_dropdown("Integration", INTEGRATION_METHODS,
                                             initial_value=integ.method)
+        self.auto_roll = gui.add_checkbox("Estimate roll", initial_value=unw.roll_deg is None,
+                                          hint="rotate methods. Off: use the roll slider (a rig's "
+                                               "known camera angle, e.g. +-45 deg)")
+        self.roll = gui.add_slider("Roll (deg)", min=-80.0, max=80.0, step=1.0,
+                                   initial_value=float(unw.roll_deg or 0.0),
+                                   hint="Roll of the finger for rotate and rotate+unwarp (+ = the camera "
+                                        "sees more of its right side); moving it turns estimation off")
         self.iterations = gui.add_number("Non-param. iters", initial_value=int(unw.nonparametric_iterations),
                                          min=0, max=5000, step=10)
         self.reset = gui.add_button("Reset parameters")
@@ -58,6 +65,13 @@ class Controls:
                 self._set(self.auto_yaw, False)
             on_change("yaw")
 
+        def roll_moved(_event) -> None:
+            if self._syncing:
+                return
+            if self.auto_roll.value:
+                self._set(self.auto_roll, False)
+            on_change("roll")
+
         def threshold_moved(_event) -> None:
             if self._syncing:
                 return
@@ -67,8 +81,9 @@ class Controls:
 
         self.yaw.on_update(yaw_moved)
         self.threshold.on_update(threshold_moved)
+        self.roll.on_update(roll_moved)
         for name in ("auto_yaw", "auto_threshold", "clahe_clip", "clahe_tile", "period", "disk",
-                     "integration", "iterations"):
+                     "integration", "auto_roll", "iterations"):
             getattr(self, name).on_update(changed(name))
 
         @self.reset.on_click
@@ -96,6 +111,8 @@ class Controls:
         self._set(self.period, float(pre.target_ridge_period_px))
         self._set(self.disk, float(pre.central_disk_fraction))
         self._set(self.integration, config.integration.method)
+        self._set(self.auto_roll, config.unwarp.roll_deg is None)
+        self._set(self.roll, float(config.unwarp.roll_deg or 0.0))
         self._set(self.iterations, int(config.unwarp.nonparametric_iterations))
 
     def show_estimated_yaw(self, yaw: float | None) -> None:
@@ -116,5 +133,6 @@ class Controls:
             central_disk_fraction=float(self.disk.value),
         )
         integ = dataclasses.replace(b.integration, method=self.integration.value)
-        unw = dataclasses.replace(b.unwarp, nonparametric_iterations=int(self.iterations.value))
+        unw = dataclasses.replace(b.unwarp, nonparametric_iterations=int(self.iterations.value),
+                                  roll_deg=None if self.auto_roll.value else float(self.roll.value))
         return dataclasses.replace(b, preprocess=pre, integration=integ, unwarp=unw)

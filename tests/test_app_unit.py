@@ -117,6 +117,11 @@ def test_controls_build_the_config_and_fire_once():
         assert c.config() == PipelineConfig()
         c.show_estimated_yaw(-7.4)
         assert c.yaw.value == -7.0 and c.config().preprocess.yaw_deg is None
+        c.roll.value = 45.0                    # moving roll turns its estimate off
+        assert c.auto_roll.value is False and calls[-1] == "roll"
+        assert c.config().unwarp.roll_deg == 45.0
+        c.auto_roll.value = True
+        assert c.config().unwarp.roll_deg is None
     finally:
         srv.stop()
 
