@@ -4,8 +4,9 @@ Runs the FVC2002 matcher validation, generates (or reuses) the synthetic UNSW-li
 CL2C-like sets, the matching experiments for the pipeline and the oracle (true shape), the
 unwarping comparison, the real ds1 experiment, the reconstruction table and the gallery, and
 writes ``DIR/report.md`` with figures (PNG + SVG), score CSVs with the exact pair lists, and
-``numbers.json``. The default size (12 UNSW-like + 6 CL2C-like fingers, pipeline and truth-uv
-sources) is sized for 20 minutes on a quiet 2-core machine (scaled from a measured 16 + 8 run); ``--full`` is larger and adds the oracle.
+``numbers.json``. The default size (24 UNSW-like + 12 CL2C-like fingers, pipeline and truth-uv
+sources) fits 20 minutes on a quiet 2-core machine (measured: 15.7 min including making the
+sets); ``--fingers 12 --cl2c-fingers 6`` takes ~6 min; ``--full`` is larger and adds the oracle.
 """
 from __future__ import annotations
 

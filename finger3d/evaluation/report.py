@@ -216,10 +216,11 @@ class ReportConfig:
     report's run-time section for the measured CPU time); ``full`` is larger."""
 
     out: Path
-    # default size: the 16 + 8 finger run took 1433 s on the quiet-machine estimate (busy-machine
-    # CPU, an upper bound); scaled by stage (prints ~F, scores ~F^2) 12 + 6 fingers give ~1060 s
-    n_unsw: int = 12                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
-    n_cl2c: int = 6                  # fingers of the CL2C-like set (x 6 captures + 6 contact)
+    # default size: 24 + 12 fingers ran in 810 s wall on the quiet machine with the sets made,
+    # 15.7 min estimated with the CPU of making them (17 Dec 2026); 12 + 6 fingers: 6.4 min, but
+    # there one genuine CL-C pair of a pose is 8.3 points of EER and the side-pose claims tie
+    n_unsw: int = 24                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
+    n_cl2c: int = 12                 # fingers of the CL2C-like set (x 6 captures + 6 contact)
     workers: int = 2                 # Dask local worker processes (0: serial)
     scheduler: str | None = None
     data_dir: Path | None = None     # where the synthetic sets live (default OUT/data)
