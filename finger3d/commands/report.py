@@ -5,8 +5,8 @@ CL2C-like sets, the matching experiments for the pipeline and the oracle (true s
 unwarping comparison, the real ds1 experiment, the reconstruction table and the gallery, and
 writes ``DIR/report.md`` with figures (PNG + SVG), score CSVs with the exact pair lists, and
 ``numbers.json``. The default size (24 UNSW-like + 12 CL2C-like fingers, pipeline and truth-uv
-sources) fits 20 minutes on a quiet 2-core machine (measured: 15.7 min including making the
-sets); ``--fingers 12 --cl2c-fingers 6`` takes ~6 min; ``--full`` is larger and adds the oracle.
+sources) fits 20 minutes on a quiet 2-core machine (measured: 18.4 min wall including making
+the sets); ``--fingers 12 --cl2c-fingers 6`` takes ~6 min; ``--full`` is larger and adds the oracle.
 """
 from __future__ import annotations
 

@@ -216,8 +216,8 @@ class ReportConfig:
     report's run-time section for the measured CPU time); ``full`` is larger."""
 
     out: Path
-    # default size: 24 + 12 fingers ran in 810 s wall on the quiet machine with the sets made,
-    # 15.7 min estimated with the CPU of making them (17 Dec 2026); 12 + 6 fingers: 6.4 min, but
+    # default size: 24 + 12 fingers ran in 18.4 min wall from scratch (17.6 min quiet-machine
+    # estimate; 13.5 min with the sets already made), 17 Dec 2026; 12 + 6 fingers: 6 min, but
     # there one genuine CL-C pair of a pose is 8.3 points of EER and the side-pose claims tie
     n_unsw: int = 24                 # fingers of the UNSW-like set (x 3 poses x 2 captures + contact)
     n_cl2c: int = 12                 # fingers of the CL2C-like set (x 6 captures + 6 contact)
