@@ -289,3 +289,29 @@ def test_coarse_inversion_matches_exact_inversion(cyl):
     assert np.sqrt(np.mean(e ** 2)) < 0.005 and np.percentile(e, 99) < 0.02, (
         np.sqrt(np.mean(e ** 2)), np.percentile(e, 99))
     assert (default.mask != exact.mask).mean() < 0.005
+
+
+def test_rotated_seam_is_the_rotated_cameras_column():
+    """The seam of rotate+unwarp: on a shape whose depth changes along the finger (a sphere cap
+    here) the rotated camera's column through the start point, X' = x cos(phi) + Z sin(phi) =
+    const, bends on the source; on an elliptic cylinder it is a straight column."""
+    from finger3d.unwarp.rotate import rotate_points, rotated_seam
+
+    h = w = 240
+    yy, xx = np.mgrid[:h, :w] * PIXEL_MM
+    r2 = 5.5 ** 2 - (xx - 6.0) ** 2 - (yy - 6.0) ** 2
+    mask = r2 > 0.3
+    depth = np.where(mask, 10.0 - np.sqrt(np.clip(r2, 0, None)), np.nan)
+    roll, start = 30.0, (100, 120)
+    seam = rotated_seam(depth, mask, roll, start, median_rows=1, smooth_rows=0)
+    xr, _ = rotate_points(np.arange(w)[None, :] * PIXEL_MM, np.where(mask, depth, 0.0), -roll)
+    target = xr[start[1], start[0]]
+    rows = np.arange(80, 160)                        # rows where the crossing lies in the mask
+    x0 = np.floor(seam[rows]).astype(int)
+    f = seam[rows] - x0
+    at_seam = xr[rows, x0] * (1 - f) + xr[rows, x0 + 1] * f
+    assert np.abs(at_seam - target).max() < 1e-3    # mm
+    assert np.ptp(seam[rows]) > 3.0                  # it bends (measured 4.0 px)
+    depth_c, _, mask_c = _elliptic_section(25.0)
+    seam_c = rotated_seam(depth_c, mask_c, 25.0, (200, 150))
+    assert np.ptp(seam_c) < 0.01
