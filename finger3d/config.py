@@ -87,6 +87,10 @@ class IntegrationConfig:
     resolution_divisor: int = 4                  # integrate on a grid this many times coarser
                                                  # (1 = full resolution); the network's gradient
                                                  # has no detail below its 8 px cells
+    slope_weight: float = 0.0                    # least squares: edge weight 1 / (1 + w s^2), s
+                                                 # the edge's slope; 0 = plain Poisson. The
+                                                 # network's smooth gradient gains 0.001 mm from
+                                                 # 0.3 (integrate's default) at +1-2 ms, so off
 
 
 @dataclass(frozen=True)

@@ -158,11 +158,13 @@ def test_integrate_config_uses_every_field(surf):
 
     g = surf.gradient
     a = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=1))
-    b = integrate(g[0], g[1], surf.mask, "least_squares")
+    b = integrate(g[0], g[1], surf.mask, "least_squares", slope_weight=0.0)
     np.testing.assert_array_equal(a.depth, b.depth)
     c = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=4))
-    d = integrate(g[0], g[1], surf.mask, "least_squares", resolution_divisor=4)
+    d = integrate(g[0], g[1], surf.mask, "least_squares", resolution_divisor=4, slope_weight=0.0)
     np.testing.assert_array_equal(c.depth, d.depth)
+    w = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=1, slope_weight=0.3))
+    np.testing.assert_array_equal(w.depth, integrate(g[0], g[1], surf.mask, "least_squares").depth)
     e = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(start="centroid"))
     assert surf.mask[e.start_xy[1], e.start_xy[0]] and e.depth[e.start_xy[1], e.start_xy[0]] == 0.0
 
@@ -200,3 +202,24 @@ def test_start_point_keeps_off_the_flat_cut_base_of_a_cylindrical_finger():
     assert h - 1 - y <= 10                                      # the old rule: at the base
     x, y = find_start_point(gx, gy, mask)
     assert abs(x - 160) <= 2 and h - 1 - y >= 0.25 * r - 8   # to the 4 px grid + 5 px refinement
+
+
+@pytest.mark.slow
+def test_slope_weighted_least_squares_keeps_the_rim_error_at_the_rim():
+    """True gradients of the sample views: weighting the steep rim edges down (slope_weight
+    0.3, the default) cuts the error without the 3 px margin on the three views where the plain
+    Poisson solve spreads the rim's discretisation error (measured 17 Dec, mm: finger 0 left
+    0.00459 -> 0.00044, finger 1 front 0.00373 -> 0.00048, finger 2 front 0.00448 -> 0.00087)."""
+    import scipy.ndimage as ndi
+
+    from surface_helpers import sample_view
+
+    for finger, view in ((0, "left"), (1, "front"), (2, "front")):
+        _, t, valid, _ = sample_view(finger, view)
+        inner = ndi.binary_erosion(valid, iterations=3)
+        errs = []
+        for sw in (0.0, 0.3):
+            r = integrate(t["gradient"][0], t["gradient"][1], valid, "least_squares", slope_weight=sw)
+            tz = t["depth"] - t["depth"][r.start_xy[1], r.start_xy[0]]
+            errs.append(float(np.sqrt(np.mean((r.depth - tz)[inner] ** 2))))
+        assert errs[1] < 0.4 * errs[0] and errs[1] < 0.002, (finger, view, errs)

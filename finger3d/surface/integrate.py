@@ -34,6 +34,8 @@ import scipy.ndimage as ndi
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..units import PIXEL_MM
+
 Method = Literal["two_path", "least_squares"]
 
 
@@ -469,10 +471,21 @@ def _anchors(mask: np.ndarray, start_yx: tuple[int, int]) -> tuple[list[tuple[in
     return [start_yx] + [tuple(int(v) for v in p) for lab, p in zip(range(1, n), first) if lab != own], labels
 
 
+def _slope_weights(t: np.ndarray, slope_weight: float, pixel_mm: float) -> np.ndarray:
+    """Edge weights 1 / (1 + slope_weight * s^2), s = t / pixel_mm the edge's target slope
+    (dimensionless), float32."""
+    f = t * np.float32(1.0 / pixel_mm)
+    np.multiply(f, f, out=f)
+    f *= np.float32(slope_weight)
+    f += np.float32(1.0)
+    return np.reciprocal(f, out=f)
+
+
 def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: tuple[int, int],
-                   x0: np.ndarray | None, rtol: float, maxiter: int, n_levels: int
-                   ) -> tuple[np.ndarray, int]:
-    """Masked Poisson solve on a work frame whose sides are multiples of 2^(n_levels - 1).
+                   x0: np.ndarray | None, rtol: float, maxiter: int, n_levels: int,
+                   slope_weight: float = 0.0, pixel_mm: float = 1.0) -> tuple[np.ndarray, int]:
+    """Masked (weighted) Poisson solve on a work frame whose sides are multiples of
+    2^(n_levels - 1).
 
     gx, gy: 0 outside ``mask`` (float32 used); x0: warm start (0 outside the mask) or None.
     float32 throughout: the residual of the normal equations is formed edge by edge,
@@ -481,17 +494,26 @@ def _least_squares(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, start_yx: t
     than themselves, so their float32 difference is exact (Sterbenz) and r is accurate to the
     rounding of the targets t. The correction is solved by multigrid PCG until the residual
     meets ``rtol`` relative to |D^T W t|.
+    ``slope_weight`` > 0: W weighs each edge by 1 / (1 + slope_weight * s^2), s its target slope
+    (target / ``pixel_mm``): the steep rim edges, whose targets carry the largest discretisation
+    error, then pass less of it into the interior. 0: the plain Poisson problem (W = 1).
     Returns (depth float32, 0 at every component's anchor, meaningless outside; iterations).
     """
     h, w = mask.shape
     anchors, labels = _anchors(mask, start_yx)
     wx, wy = _edge_weights(mask)
     tx, ty = _edge_targets(np.asarray(gx, np.float32), np.asarray(gy, np.float32), wx, wy)
-    b = _divergence(tx, ty, mask.shape, np.float32)
+    if slope_weight > 0:
+        fx, fy = _slope_weights(tx, slope_weight, pixel_mm), _slope_weights(ty, slope_weight, pixel_mm)
+        wx *= fx
+        wy *= fy
+        b = _divergence(tx * fx, ty * fy, mask.shape, np.float32)
+    else:
+        b = _divergence(tx, ty, mask.shape, np.float32)
     tol = rtol * (_norm(b) or 1.0)
     anchor_idx = np.array([yy * w + xx for yy, xx in anchors], np.int64)
     anchor_w = np.ones(len(anchors), np.float32)
-    fine = _Level(mask, wx, wy, anchor_idx, anchor_w, 0.8, unit_weights=True)
+    fine = _Level(mask, wx, wy, anchor_idx, anchor_w, 0.8, unit_weights=slope_weight <= 0)
     z = np.zeros((h, w), np.float32) if x0 is None else np.asarray(x0, np.float32).copy()
 
     def residual(z: np.ndarray) -> np.ndarray:
@@ -565,7 +587,8 @@ def _crop(a: np.ndarray, origin: tuple[int, int], shape: tuple[int, int], fill=0
 
 def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method = "least_squares",
               start: tuple[int, int] | None = None, rtol: float = 1e-3, maxiter: int = 200,
-              resolution_divisor: int = 1) -> Integration:
+              resolution_divisor: int = 1, slope_weight: float = 0.3,
+              pixel_mm: float = PIXEL_MM) -> Integration:
     """Integrate a gradient field into depth.
 
     Parameters
@@ -581,6 +604,12 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     resolution_divisor : k > 1 integrates on a grid k times coarser (:func:`_integrate_coarse`:
         block-mean gradient, depth brought back with a second-order interpolation), for a
         gradient field without detail below k px (the network's is bilinear from 8 px cells).
+    slope_weight : least squares: each edge weighs 1 / (1 + slope_weight * s^2), s its slope
+        (dimensionless, gradient / ``pixel_mm``); 0 = the plain Poisson problem. The steep rim's
+        trapezoid targets are the least accurate: at 0.3 the true-gradient error without the
+        3 px margin falls 0.0046 -> 0.0009 mm on the worst of the 9 sample views
+        (tools/bench_geometry.py --sections synth).
+    pixel_mm : mm per pixel of the frame (the preprocessed frame's by default), for the slope.
 
     Returns
     -------
@@ -601,7 +630,8 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
     if not mask.any():
         raise ValueError("empty mask: nothing to integrate")
     if int(resolution_divisor) > 1:
-        return _integrate_coarse(gx, gy, mask, method, start, rtol, maxiter, int(resolution_divisor))
+        return _integrate_coarse(gx, gy, mask, method, start, rtol, maxiter, int(resolution_divisor),
+                                 slope_weight, pixel_mm)
     # everything runs in the work frame: the mask's bounding box, padded for the multigrid
     origin, shape, n_levels = _work_frame(mask)
     gxw = _crop(np.asarray(gx), origin, shape)
@@ -624,7 +654,7 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
         unreached = int(np.count_nonzero(m & ~reached))
         if unreached:
             ls, _ = _least_squares(gxw, gyw, m, start_yx, np.where(reached, depth2, 0.0),
-                                   rtol, maxiter, n_levels)
+                                   rtol, maxiter, n_levels, slope_weight, pixel_mm)
             fill = m & ~reached
             depth2[fill] = ls[fill]
         z = depth2
@@ -634,7 +664,8 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
         depth2, reached = _two_path(gxw, gyw, m, (start_yx[1], start_yx[0]))
         unreached = int(np.count_nonzero(m & ~reached))
         depth2[~reached] = 0.0
-        z, iters = _least_squares(gxw, gyw, m, start_yx, depth2, rtol, maxiter, n_levels)
+        z, iters = _least_squares(gxw, gyw, m, start_yx, depth2, rtol, maxiter, n_levels,
+                                  slope_weight, pixel_mm)
     depth = np.full(mask.shape, np.nan, np.float32)
     y0, x0 = origin
     view = depth[y0:y0 + shape[0], x0:x0 + shape[1]]
@@ -647,7 +678,8 @@ def integrate_config(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, config) -
     CG tolerance, resolution divisor): the one call the pipeline and ``eval-recon`` share."""
     start = _centroid_start(mask) if config.start == "centroid" else None
     return integrate(gx, gy, mask, method=config.method, start=start, rtol=config.rtol,
-                     maxiter=config.maxiter, resolution_divisor=config.resolution_divisor)
+                     maxiter=config.maxiter, resolution_divisor=config.resolution_divisor,
+                     slope_weight=config.slope_weight)
 
 
 def _centroid_start(mask: np.ndarray) -> tuple[int, int]:
@@ -662,8 +694,8 @@ def _centroid_start(mask: np.ndarray) -> tuple[int, int]:
 
 
 def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method,
-                      start: tuple[int, int] | None, rtol: float, maxiter: int, k: int
-                      ) -> Integration:
+                      start: tuple[int, int] | None, rtol: float, maxiter: int, k: int,
+                      slope_weight: float = 0.0, pixel_mm: float = PIXEL_MM) -> Integration:
     """:func:`integrate` on a grid ``k`` times coarser, depth returned at full resolution.
 
     Coarse cell (i, j) is the k x k block of fine pixels from (k i, k j) of the mask's bounding
@@ -715,7 +747,7 @@ def _integrate_coarse(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: 
     cgy = cv2.resize(fgy, down, interpolation=cv2.INTER_AREA) * inv
     cs = ((start[0] - x0) // k, (start[1] - y0) // k)
     coarse = integrate(cgx * np.float32(k), cgy * np.float32(k), active, method, start=cs,
-                       rtol=rtol, maxiter=maxiter)
+                       rtol=rtol, maxiter=maxiter, slope_weight=slope_weight, pixel_mm=pixel_mm * k)
     # coarse-node terms, coordinates (fine px) relative to the start pixel; 0 off the mask
     cx = np.arange(wc, dtype=np.float32) * np.float32(k) + np.float32(x0 + 0.5 * (k - 1) - start[0])
     cy = np.arange(hc, dtype=np.float32)[:, None] * np.float32(k) + np.float32(y0 + 0.5 * (k - 1) - start[1])
