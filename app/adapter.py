@@ -57,6 +57,16 @@ def yaw_of(rec) -> float | None:
     return None if value is None else float(value)
 
 
+def roll_of(rec) -> float | None:
+    """Roll (deg) the rotate methods used, once one of them has run (estimated or given)."""
+    done = getattr(rec, "unwarped_methods", ())
+    for method in ("rotate+unwarp", "rotate"):
+        if method in done:
+            value = getattr(rec.unwarp(method), "roll_deg", None)
+            return None if value is None else float(value)
+    return None
+
+
 def disk_of(rec) -> tuple[tuple[float, float], float] | None:
     """((x, y), radius) of the central period disk in the preprocessed frame, if recorded."""
     prep = getattr(rec, "prep", None)

@@ -169,6 +169,7 @@ class ClientApp:
             return
         self.session.source, self.session.result = result.source, result
         self.controls.show_estimated_yaw(adapter.yaw_of(result.rec))
+        self.controls.show_estimated_roll(adapter.roll_of(result.rec))
         self._redraw_scene()
         self._redraw_panels()
         self.timings.content = panels.timings_html(result)
@@ -238,6 +239,7 @@ class ClientApp:
                 self._redraw_panels()
             else:
                 self._redraw_unwarps()
+                self.controls.show_estimated_roll(adapter.roll_of(result.rec))
                 self.errors.content = panels.errors_html(result, 2)
             self.timings.content = panels.timings_html(result)
             self.set_status(f"{source.sample.label}: {step} done ({time.perf_counter() - t0:.1f} s)…")

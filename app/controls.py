@@ -120,6 +120,11 @@ class Controls:
         if yaw is not None and self.auto_yaw.value:
             self._set(self.yaw, float(max(-60.0, min(60.0, round(yaw)))))
 
+    def show_estimated_roll(self, roll: float | None) -> None:
+        """Put the estimated roll on the slider while estimation is on (no re-run)."""
+        if roll is not None and self.auto_roll.value:
+            self._set(self.roll, float(max(-80.0, min(80.0, round(roll)))))
+
     def config(self) -> PipelineConfig:
         """The config the controls describe."""
         b = self._base

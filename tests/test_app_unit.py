@@ -122,6 +122,8 @@ def test_controls_build_the_config_and_fire_once():
         assert c.config().unwarp.roll_deg == 45.0
         c.auto_roll.value = True
         assert c.config().unwarp.roll_deg is None
+        c.show_estimated_roll(-33.6)            # shown while estimating, nothing re-runs
+        assert c.roll.value == -34.0 and c.config().unwarp.roll_deg is None
     finally:
         srv.stop()
 
@@ -252,3 +254,13 @@ def test_app_command_serves_and_prints_the_url():
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_roll_of_reads_the_rotate_methods_roll(result):
+    from app import adapter
+
+    rec = result.rec
+    if "rotate" not in rec.unwarped_methods and "rotate+unwarp" not in rec.unwarped_methods:
+        assert adapter.roll_of(rec) is None     # neither rotate method has run yet
+    roll = rec.unwarp("rotate+unwarp").roll_deg
+    assert adapter.roll_of(rec) == pytest.approx(roll)
