@@ -57,3 +57,35 @@ def test_tip_direction_left():
     assert t.mask.shape == (600, 800)
     cols = np.nonzero(t.mask.any(axis=0))[0]
     assert cols[-1] == 799 and cols[0] > 20  # finger runs off the right edge, tip inside left
+
+
+def _pose(folder, image):
+    return load_truth(folder / image.replace(".png", ".npz")).meta
+
+
+def test_pose_jitter_options_keep_the_fingers_and_are_recorded(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = ["--fingers", "1", "--captures", "1", "--views", "front,left", "--contact", "0",
+            "--seed", "7", "--no-progress"]
+    assert main(["synth", *args, "--out", str(a)]) == 0
+    assert main(["synth", *args, "--pitch-sd", "0", "--roll-sd", "0", "--out", str(b)]) == 0
+    for view, roll in (("front", 0.0), ("left", -45.0)):
+        ma, mb = _pose(a, f"finger00000_c0_{view}.png"), _pose(b, f"finger00000_c0_{view}.png")
+        assert mb["pose"]["pitch_deg"] == 0.0 and mb["pose"]["roll_deg"] == roll
+        assert abs(ma["pose"]["pitch_deg"]) > 0.0 and ma["pose"]["roll_deg"] != roll
+        # same finger, distance and yaw: only the pitch and the roll differ
+        assert ma["distance_mm"] == mb["distance_mm"] and ma["shape"] == mb["shape"]
+        assert ma["pose"]["yaw_deg"] == mb["pose"]["yaw_deg"]
+    assert '"pitch_sd_deg": 0.0' in (b / "synth.json").read_text()
+
+    # resuming a folder with other settings is refused, and the folder is left as it was
+    before = _files(b)
+    assert main(["synth", *args, "--pitch-sd", "5", "--roll-sd", "0", "--out", str(b)]) == 2
+    err = capsys.readouterr().err
+    assert str(b) in err and "pitch_sd_deg" in err and "Traceback" not in err
+    assert _files(b) == before
+
+
+def test_pose_jitter_out_of_range(tmp_path, capsys):
+    assert main(["synth", "--pitch-sd", "-1", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert "--pitch-sd" in capsys.readouterr().err

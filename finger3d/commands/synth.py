@@ -3,6 +3,11 @@
     finger3d synth --fingers 100 --captures 2 --views front,left,right --contact 1 \\
         --seed 0 --out data/synth --workers 2
 
+``--pitch-sd`` / ``--roll-sd`` set the pose jitter (deg; defaults 5 and 4, ``SynthConfig``); with
+the same --seed a set made with other values holds the same fingers, textures, distances and
+yaws, only the pitch and the roll jitter differ (``--pitch-sd 0 --roll-sd 0``: a rig with a
+finger guide). The settings are recorded in ``synth.json``; resuming with other ones is refused.
+
 Deterministic: finger i is made from a seed derived from (--seed, i) alone, so the bytes do not
 depend on --workers. Resumable: finished fingers (all files + a done marker) are skipped on a
 re-run; every file is written atomically, so an interrupt never leaves a partial file.
@@ -14,6 +19,9 @@ import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
+from pathlib import Path
+
+from ..synth.dataset import SynthConfig
 
 HELP = "generate synthetic contactless fingerprints (+ contact and master prints) with ground truth"
 
@@ -33,7 +41,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--compress", default="1", choices=[str(i) for i in range(10)] + ["lzma"],
                         metavar="{0-9,lzma}",
                         help="zlib level of the truth files (default 1: fast), or lzma (smallest)")
+    parser.add_argument("--pitch-sd", type=float, default=SynthConfig.pitch_sd_deg, metavar="DEG",
+                        help=f"pitch jitter, normal sd in deg (default {SynthConfig.pitch_sd_deg:g})")
+    parser.add_argument("--roll-sd", type=float, default=SynthConfig.roll_sd_deg, metavar="DEG",
+                        help=f"finger roll jitter shared by the views, normal sd in deg "
+                             f"(default {SynthConfig.roll_sd_deg:g})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _record_settings(out: Path, settings: dict) -> None:
+    """Write ``synth.json`` (seed, tip direction, pose jitter), or check it against a set that
+    is there already: a resumed run must make the same kind of fingers."""
+    import json
+
+    from ..errors import ConfigError
+    from ..io import write_bytes_atomic
+
+    path = out / "synth.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            raise ConfigError(f"{path}: not a readable settings record (JSON); remove it or "
+                              "choose another --out") from None
+        if old != settings:
+            diff = ", ".join(f"{k} {old.get(k)!r} there vs {v!r} now" for k, v in settings.items()
+                             if old.get(k) != v)
+            raise ConfigError(f"{out} holds a set made with other settings ({diff}); "
+                              "use another --out")
+        return
+    if any(out.glob(".finger*.done.json")):
+        return          # a set from before the record existed: leave it as it is
+    write_bytes_atomic(path, (json.dumps(settings, indent=1) + "\n").encode())
 
 
 def _init_worker() -> None:
@@ -43,10 +82,11 @@ def _init_worker() -> None:
 
 
 def _make_one(index: int, seed: int, views: tuple[str, ...], captures: int, contact: int,
-              tip: str, out: str, compress: str) -> list[dict]:
-    from ..synth.dataset import SynthConfig, finger_seed, generate_finger, write_finger
+              settings: dict, out: str, compress: str) -> list[dict]:
+    from ..synth.dataset import finger_seed, generate_finger, write_finger
 
-    cfg = replace(SynthConfig(), tip_direction=tip)
+    cfg = replace(SynthConfig(), tip_direction=settings["tip_direction"],
+                  pitch_sd_deg=settings["pitch_sd_deg"], roll_sd_deg=settings["roll_sd_deg"])
     sample = generate_finger(finger_seed(seed, index), views=views, captures=captures,
                              contact=contact, config=cfg, finger=index)
     return write_finger(sample, out, compresslevel=compress if compress == "lzma" else int(compress))
@@ -68,7 +108,13 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{name} must be >= 0")
     if args.workers < 1:
         raise ConfigError("--workers must be >= 1")
+    for name in ("pitch_sd", "roll_sd"):
+        if not 0.0 <= getattr(args, name) <= 30.0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 30] deg")
     out = check_writable_dir(args.out)
+    settings = {"seed": args.seed, "tip_direction": args.tip_direction,
+                "pitch_sd_deg": float(args.pitch_sd), "roll_sd_deg": float(args.roll_sd)}
+    _record_settings(Path(out), settings)
     indices = range(args.start, args.start + args.fingers)
     rows: list[dict] = []
     todo = []
@@ -78,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             todo.append(i)
         else:
             rows.extend(done)
-    job = (args.seed, views, args.captures, args.contact, args.tip_direction, str(out), args.compress)
+    job = (args.seed, views, args.captures, args.contact, settings, str(out), args.compress)
     bar = tqdm(total=len(indices), initial=len(indices) - len(todo), unit="finger",
                disable=args.no_progress, file=sys.stderr, desc="synth")
     try:
