@@ -41,7 +41,9 @@ class PreprocessConfig:
     central_disk_fraction: float = 0.2           # area of the period disk / area of the finger
     distal_length_widths: float = 2.0            # the "finger" for the disk: the part within this
                                                  # many finger widths of the tip (0 = whole mask)
-    period_method: Literal["xsignature", "fourier"] = "fourier"
+    period_method: Literal["xsignature", "fourier", "autocorrelation"] = "xsignature"
+    period_agreement: float = 1.25               # x-signature / autocorrelation further than this
+                                                 # factor from the Fourier estimate: Fourier's kept
     fixed_scale: float | None = None             # preprocessed px per input px for a rig of known
                                                  # magnification; None = from the ridge period
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)

@@ -45,7 +45,7 @@ import numpy as np
 
 from .config import PreprocessConfig
 from .errors import ConfigError, NoFingerError
-from .ridges import coarse_ridge_period, mean_ridge_period, orientation_field
+from .ridges import autocorrelation_period, coarse_ridge_period, mean_ridge_period, orientation_field
 
 __all__ = ["FingerAxis", "Preprocessed", "central_disk", "finger_axis", "preprocess",
            "segment_finger", "to_input", "to_preprocessed"]
@@ -502,8 +502,10 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("need 0 < min_ridge_period_px < max_ridge_period_px")
     if c.target_ridge_period_px <= 0:
         problems.append("target_ridge_period_px must be > 0")
-    if c.period_method not in ("fourier", "xsignature"):
-        problems.append("period_method must be 'fourier' or 'xsignature'")
+    if c.period_method not in ("fourier", "xsignature", "autocorrelation"):
+        problems.append("period_method must be 'fourier', 'xsignature' or 'autocorrelation'")
+    if not c.period_agreement >= 1.0:
+        problems.append("period_agreement must be >= 1")
     if c.tip_direction not in ("auto", "up", "down", "left", "right"):
         problems.append("tip_direction must be auto, up, down, left or right")
     if c.margin_px < 0 or (c.border_smoothing_px is not None and c.border_smoothing_px < 0) or (
@@ -736,10 +738,23 @@ def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, floa
     else:
         fx = fy = 1.0
     dcx, dcy, dr = (cx - x0 + 0.5) * fx - 0.5, (cy - y0 + 0.5) * fy - 0.5, r * np.sqrt(fx * fy)
-    period = mean_ridge_period(sub, msub, method=cfg.period_method, region=(dcx, dcy, dr),
-                               min_period_px=max(cfg.min_ridge_period_px * fx, 2.0),
-                               max_period_px=cfg.max_ridge_period_px * fx,
-                               period_hint_px=p0 * fx if np.isfinite(p0) else None)
+    lo, hi = max(cfg.min_ridge_period_px * fx, 2.0), cfg.max_ridge_period_px * fx
+    hint = p0 * fx if np.isfinite(p0) else None
+    spectral = mean_ridge_period(sub, msub, method="fourier", region=(dcx, dcy, dr),
+                                 min_period_px=lo, max_period_px=hi, period_hint_px=hint)
+    if cfg.period_method == "fourier":
+        period = spectral
+    elif cfg.period_method == "autocorrelation":
+        period = autocorrelation_period(sub, msub, region=(dcx, dcy, dr), min_period_px=lo,
+                                        max_period_px=min(hi, 30.0))
+    else:
+        period = mean_ridge_period(sub, msub, method="xsignature", region=(dcx, dcy, dr),
+                                   min_period_px=lo, max_period_px=hi, period_hint_px=hint)
+    # the spatial estimators read a period on any texture (pores, noise on smooth skin): where
+    # they disagree with the spectral one by more than cfg.period_agreement, the latter is kept
+    if np.isfinite(spectral) and not (np.isfinite(period) and
+                                      abs(np.log(period / spectral)) <= np.log(cfg.period_agreement)):
+        period = spectral
     if not np.isfinite(period):
         return period, 0.0
     # coherence on the disk's box plus two periods (the tensor smoothing reaches ~one period)

@@ -261,3 +261,72 @@ def test_init_starts_from_given_weights_and_rejects_another_spec(tmp_path):
     bad = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "bad"), "head": 16})
     with pytest.raises(ConfigError, match="start.pt"):
         train(bad, samples=samples, progress=False, log=lambda s: None)
+
+
+def test_prior_input_starts_as_the_init_weights_and_learns(tmp_path):
+    """--prior with --init from weights without it: the new weights start at zero, so the first
+    model computes exactly the init model's output; training then changes only through them
+    and the rest; init weights *with* the prior refuse a run without it."""
+    from finger3d.errors import ConfigError
+    from finger3d.network.infer import cells_to_pixels, prior_cells
+
+    samples = [_sample(i, finger=f"f{i}") for i in range(3)]
+    torch.manual_seed(11)
+    start = GradNet(SMALL)
+    save_weights(start, tmp_path / "start.pt")
+    cfg = TrainConfig(data="", out=str(tmp_path / "ft"), widths=SMALL.widths, head=SMALL.head,
+                      prior=True, patch=64, batch_size=2, steps_per_epoch=1, epochs_front=1,
+                      epochs_side=0, lr=0.0, val_fraction=0.0, seed=5, plot=False,
+                      init=str(tmp_path / "start.pt"))
+    train(cfg, samples=samples, progress=False, log=lambda s: None)
+    tuned, _ = load_weights(tmp_path / "ft" / "gradnet.pt")
+    assert tuned.spec.prior and tuned.in_channels == 4
+    s = samples[0]
+    prior = cells_to_pixels(prior_cells(s.mask), s.mask.shape)
+    assert prior.shape == (2,) + s.mask.shape and np.abs(prior).max() > 0.5
+    img = s.image.astype(np.float32) / 255.0
+    x2 = torch.from_numpy(network_input(img, s.mask))[None]
+    x4 = torch.from_numpy(network_input(img, s.mask, prior))[None]
+    start.eval(), tuned.eval()
+    with torch.no_grad():
+        a, b = start(x2)["slope"], tuned(x4)["slope"]
+    assert torch.allclose(a, b, atol=1e-6)
+    # the prior's slope across is antisymmetric about the finger's centre line: + on the right
+    cols = np.nonzero(s.mask.any(0))[0]
+    assert prior[0][:, cols[-3]].max() > 0 > prior[0][:, cols[2]].min()
+    save_weights(tuned, tmp_path / "with_prior.pt")
+    no_prior = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "np"), "prior": False,
+                              "init": str(tmp_path / "with_prior.pt")})
+    with pytest.raises(ConfigError, match="--prior"):
+        train(no_prior, samples=samples, progress=False, log=lambda s: None)
+
+
+def test_patch_prior_channels_flip_with_the_image():
+    s = _sample()
+    aug = AugmentConfig(hflip_p=1.0, polarity_p=0.0, noise_sigma=(0, 0), blur_sigma=(0, 0),
+                        contrast=(1, 1), gamma=(1, 1), brightness=0.0)
+    x, lab = random_patch(s, 64, np.random.default_rng(0), aug, prior=True)
+    assert x.shape == (4, 64, 64)
+    # after the mirror the prior's gx must still have the label's sign (both flipped)
+    m = (lab["mask"] > 0) & (np.abs(lab["slope"][0]) > 0.3)
+    prior8 = x[2].reshape(8, 8, 8, 8).mean((1, 3))
+    assert m.sum() > 4 and np.mean(np.sign(prior8[m]) == np.sign(lab["slope"][0][m])) > 0.9
+
+
+def test_cache_name_follows_the_truth_file_and_the_preprocessing(tmp_path, monkeypatch):
+    import dataclasses
+    import os
+
+    import finger3d.config as config
+    from finger3d.network.train import cache_name
+
+    src = tmp_path / "f_c0_front.npz"
+    src.write_bytes(b"x")
+    a = cache_name(tmp_path / "f_c0_front.png", src)
+    assert a.startswith("f_c0_front-") and a == cache_name(tmp_path / "f_c0_front.png", src)
+    os.utime(src, ns=(src.stat().st_atime_ns, src.stat().st_mtime_ns + 10 ** 9))
+    b = cache_name(tmp_path / "f_c0_front.png", src)
+    assert b != a
+    changed = dataclasses.replace(config.PreprocessConfig(), period_method="fourier")
+    monkeypatch.setattr(config, "PreprocessConfig", lambda: changed)
+    assert cache_name(tmp_path / "f_c0_front.png", src) != b

@@ -204,6 +204,7 @@ def test_no_finger(kind):
 
 @pytest.mark.parametrize("bad", [dict(clahe_clip_limit=0), dict(central_disk_fraction=0),
                                  dict(min_ridge_period_px=50), dict(period_method="hong"),
+                                 dict(period_agreement=0.9),
                                  dict(tip_direction="north"), dict(hysteresis_fraction=2),
                                  dict(fixed_scale=0.0), dict(axis_ramp_reach=-0.1),
                                  dict(axis_ramp_level=0.0)])
@@ -374,6 +375,28 @@ def test_synthetic_scale(synth_results):
     assert np.all(np.abs(err[front]) < 0.05), err
     assert np.all(np.abs(err) < 0.10), err
     assert np.median(np.abs(err)) < 0.03, err
+
+
+@pytest.mark.parametrize("method", ["fourier", "xsignature", "autocorrelation"])
+def test_synthetic_scale_every_period_method(method):
+    """Each ``period_method`` against the truth period in the same disk of the sample views
+    (measured: largest error Fourier 1.5%, x-signature 1.6%, autocorrelation 3.0%)."""
+    rows = _sample_rows()
+    if not rows:
+        pytest.skip("assets/samples has no contactless samples")
+    cfg = PreprocessConfig(period_method=method)
+    errs = []
+    for r in rows:
+        img = read_image(SAMPLES / r["image"])
+        z = np.load(SAMPLES / r["truth"])
+        mask, period = z["mask"].astype(bool), z["period"].astype(np.float32)
+        p = preprocess(img, cfg)
+        cx, cy, rad = disk_in_input(p)
+        yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+        disk = ((xx - cx) ** 2 + (yy - cy) ** 2 <= rad ** 2) & mask & np.isfinite(period)
+        errs.append(p.scale * float(np.mean(period[disk])) / 10.0 - 1)
+    print(f"\n{method}: scale error vs truth, %:", np.round(100 * np.array(errs), 1))
+    assert np.all(np.abs(errs) < 0.05), errs
 
 
 def test_synthetic_yaw(synth_results):

@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr-side", type=float, default=d.lr_side)
     p.add_argument("--widths", type=int, nargs=3, default=list(d.widths))
     p.add_argument("--head", type=int, default=d.head)
+    p.add_argument("--prior", action="store_true",
+                   help="give the gradient block the ellipse-prior slope of the whole silhouette "
+                        "as two more inputs (with --init from weights without it, those start at 0)")
     p.add_argument("--sigma", type=float, default=d.loss.sigma,
                    help="eq. 5 weight kernel, slope units (gradient / 0.05 mm)")
     p.add_argument("--threads", type=int, default=d.threads)
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                          workers=args.workers, progress=not args.quiet)
     out = args.out or (args.cache / "runs" / f"{args.variant}-s{args.seed}")
     cfg = TrainConfig(data=str(data), out=str(out), variant=args.variant,
-                      widths=tuple(args.widths), head=args.head, seed=args.seed,
+                      widths=tuple(args.widths), head=args.head, prior=args.prior, seed=args.seed,
                       patch=args.patch, batch_size=args.batch, steps_per_epoch=args.steps,
                       epochs_front=args.epochs_front, epochs_side=args.epochs_side, lr=args.lr,
                       lr_side=args.lr_side, threads=args.threads, max_minutes=args.max_minutes,

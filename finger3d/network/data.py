@@ -26,7 +26,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..units import PIXEL_MM, TARGET_RIDGE_PERIOD_PX
-from .infer import STRIDE, network_input
+from .infer import STRIDE, cells_to_pixels, network_input, prior_cells
 
 
 @dataclass
@@ -40,6 +40,15 @@ class Sample:
     per8: np.ndarray         # (h, w) float32 preprocessed px
     slope8: np.ndarray       # (2, h, w) float32 dimensionless
     meta: dict[str, Any] = field(default_factory=dict)   # view, finger, capture, seed, source
+    _prior8: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def prior8(self) -> np.ndarray:
+        """(2, h, w) ellipse-prior slope cells of the whole mask (``infer.prior_cells``),
+        computed on first use and kept (not saved: it follows from the mask)."""
+        if self._prior8 is None:
+            self._prior8 = prior_cells(self.mask)
+        return self._prior8
 
     def save(self, path: Path) -> None:
         """Write atomically (a concurrent reader never sees a partial file)."""
@@ -236,9 +245,11 @@ def augment(img: np.ndarray, rng: np.random.Generator, cfg: AugmentConfig) -> np
 
 
 def random_patch(s: Sample, patch: int, rng: np.random.Generator,
-                 aug: AugmentConfig | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                 aug: AugmentConfig | None, prior: bool = False
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A random ``patch`` x ``patch`` crop (cell aligned, centred on a labelled cell), with
-    augmentation. Returns the (2, P, P) network input and the cell labels of the crop."""
+    augmentation. Returns the (2, P, P) network input (4 with ``prior``: the prior slope of
+    the whole finger, cropped like the rest) and the cell labels of the crop."""
     c = patch // STRIDE
     h8, w8 = s.mask8.shape
     ys, xs = np.nonzero(s.mask8)
@@ -260,6 +271,7 @@ def random_patch(s: Sample, patch: int, rng: np.random.Generator,
     lab = {"mask": crop(s.mask8, 1, False).astype(np.float32),
            "orientation": crop(s.ori8, 1, 0.0), "period": crop(s.per8, 1, TARGET_RIDGE_PERIOD_PX),
            "slope": crop(s.slope8, 1, 0.0).copy()}
+    pri = crop(s.prior8, 1, 0.0).copy() if prior else None
     if aug is not None:
         img = augment(img, rng, aug)
         if rng.random() < aug.hflip_p:
@@ -267,18 +279,22 @@ def random_patch(s: Sample, patch: int, rng: np.random.Generator,
             lab = {k: v[..., ::-1].copy() for k, v in lab.items()}
             lab["orientation"] = np.remainder(180.0 - lab["orientation"], 180.0)
             lab["slope"][0] *= -1.0
-    x = network_input(np.ascontiguousarray(img), np.ascontiguousarray(msk))
+            if pri is not None:
+                pri = pri[..., ::-1].copy()
+                pri[0] *= -1.0
+    x = network_input(np.ascontiguousarray(img), np.ascontiguousarray(msk),
+                      None if pri is None else cells_to_pixels(pri, img.shape))
     return x, {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in lab.items()}
 
 
 def batch(samples: list[Sample], n: int, patch: int, rng: np.random.Generator,
-          aug: AugmentConfig | None):
+          aug: AugmentConfig | None, prior: bool = False):
     """A batch of ``n`` patches drawn uniformly from ``samples``: torch tensors (x, labels)."""
     import torch
 
     xs, labs = [], []
     for i in rng.integers(len(samples), size=n):
-        x, lab = random_patch(samples[int(i)], patch, rng, aug)
+        x, lab = random_patch(samples[int(i)], patch, rng, aug, prior)
         xs.append(x)
         labs.append(lab)
     xt = torch.from_numpy(np.stack(xs))

@@ -21,7 +21,7 @@ def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
     from ..synth import finger_seed, generate_finger, write_finger
     from ..synth.dataset import finished_rows
     from .data import prepare_synthetic
-    from .train import _cache_key
+    from .train import cache_name
 
     rows = finished_rows(out, index)
     if rows is None:
@@ -39,8 +39,7 @@ def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
         if r["kind"] != "contactless":
             continue
         tpath = Path(out) / r["truth"]
-        key = _cache_key(str(tpath), f"{tpath.stat().st_mtime_ns}")
-        cpath = cache / f"{Path(r['image']).stem}-{key}.npz"
+        cpath = cache / cache_name(r["image"], tpath)
         if cpath.exists():
             continue
         cap = caps.get(r["image"])

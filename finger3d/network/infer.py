@@ -33,25 +33,54 @@ class NetworkOutput:
     seconds: float
 
 
-def network_input(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(2, H, W) float32 network input: image standardised inside the mask (0 outside), mask +-1.
+#: the prior's slopes are clipped to this (the labels' range; its rim reaches ~20)
+PRIOR_MAX_SLOPE = 5.0
+
+
+def prior_cells(mask: np.ndarray) -> np.ndarray:
+    """(2, ceil(H/8), ceil(W/8)) float32 ellipse-prior slope (dimensionless, ``ellipse_prior``
+    of the whole ``mask``, clipped to +-PRIOR_MAX_SLOPE, 0 outside) averaged over 8x8 cells."""
+    from ..surface.silhouette import ellipse_prior
+
+    m = np.asarray(mask, bool)
+    h, w = m.shape
+    m = np.pad(m, ((0, (-h) % STRIDE), (0, (-w) % STRIDE)))
+    _, g = ellipse_prior(m)
+    slope = np.clip(np.nan_to_num(np.asarray(g, np.float32) / PIXEL_MM), -PRIOR_MAX_SLOPE,
+                    PRIOR_MAX_SLOPE) * m[None]
+    hh, ww = m.shape[0] // STRIDE, m.shape[1] // STRIDE
+    return slope.reshape(2, hh, STRIDE, ww, STRIDE).mean((2, 4)).astype(np.float32)
+
+
+def cells_to_pixels(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Nearest x8 upsampling of (C, h, w) cells, cropped to ``shape`` (the model averages
+    them back over the same cells)."""
+    big = np.repeat(np.repeat(cells, STRIDE, axis=-2), STRIDE, axis=-1)
+    return np.ascontiguousarray(big[..., : shape[0], : shape[1]])
+
+
+def network_input(image: np.ndarray, mask: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
+    """(2, H, W) float32 network input: image standardised inside the mask (0 outside), mask +-1;
+    (4, H, W) with ``prior`` (2, H, W) slope channels appended (0 outside the mask).
 
     ``image`` float in [0, 1] (preprocessed frame), ``mask`` bool. Zero mean / unit std inside
     the mask makes the input independent of brightness and contrast.
     """
     img = np.asarray(image, np.float32)
     m = np.asarray(mask, bool)
-    out = np.zeros((2,) + img.shape, np.float32)
+    out = np.zeros((2 if prior is None else 4,) + img.shape, np.float32)
     if m.any():
         vals = img[m]
         mu, sd = float(vals.mean()), float(vals.std())
         out[0][m] = (vals - mu) / max(sd, 1e-3)
     out[1] = np.where(m, 1.0, -1.0)
+    if prior is not None:
+        out[2:] = np.where(m[None], prior, 0.0)
     return out
 
 
 def pad_to_stride(x: np.ndarray, stride: int = STRIDE) -> tuple[np.ndarray, tuple[int, int]]:
-    """Pad (2, H, W) input at the bottom/right to multiples of ``stride`` (image 0, mask -1)."""
+    """Pad (C, H, W) input at the bottom/right to multiples of ``stride`` (mask -1, others 0)."""
     _, h, w = x.shape
     ph, pw = (-h) % stride, (-w) % stride
     if ph or pw:
@@ -114,7 +143,9 @@ class GradientEstimator:
         torch = self._torch
         from .model import orientation_vector
 
-        x, _ = pad_to_stride(network_input(image, mask))
+        prior = (cells_to_pixels(prior_cells(mask), np.shape(mask))
+                 if self.model.spec.prior else None)
+        x, _ = pad_to_stride(network_input(image, mask, prior))
         prev = torch.get_num_threads()
         torch.set_num_threads(self.threads)
         try:

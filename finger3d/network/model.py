@@ -3,7 +3,11 @@
 Input: a batch ``(B, 2, H, W)`` float32 in the preprocessed frame: channel 0 is the enhanced
 image normalised to zero mean / unit std inside the mask (0 outside), channel 1 is the mask
 coded +1 inside the finger and -1 outside (so zero padding at a patch border reads as
-"unknown", not as "background"). H and W must be multiples of 8.
+"unknown", not as "background"). H and W must be multiples of 8. With ``ModelSpec.prior``
+two more channels carry the ellipse-prior slope of the *whole* silhouette
+(``finger3d.network.infer.prior_channels``): the gradient block sees where a cell lies in
+the finger's cross-section, which its ~200 px receptive field cannot see on a 300 px wide
+finger; the image features are computed from channels 0-1 alone.
 
 Outputs at 1/8 resolution (one cell = an 8x8 block of preprocessed pixels, centre at
 8*i + 3.5), gated by the 1/8 mask:
@@ -42,6 +46,7 @@ class ModelSpec:
     head: int = 32                                # channels of each block at 1/8
     grad_dilations: tuple[int, int, int] = (1, 2, 4)  # gradient block (larger receptive field)
     n_orientations: int = N_ORIENTATIONS
+    prior: bool = False                           # ellipse-prior slope as input channels 2-3
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -92,16 +97,24 @@ class GradNet(nn.Module):
             self.per_out = nn.Conv2d(h, 1, 1)
             nn.init.zeros_(self.per_out.weight)
             nn.init.constant_(self.per_out.bias, TARGET_RIDGE_PERIOD_PX)
-        grad_in = 2 * h if spec.variant == "ours" else w2
+        grad_in = (2 * h if spec.variant == "ours" else w2) + (2 if spec.prior else 0)
         self.grad_block = _block(grad_in, h, spec.grad_dilations)
         self.grad_out = nn.Conv2d(h, 2, 1)
         nn.init.zeros_(self.grad_out.weight)
         nn.init.zeros_(self.grad_out.bias)
+        if spec.prior:          # a linear path from the prior slope to the output (starts at 0)
+            self.prior_skip = nn.Conv2d(2, 2, 1)
+            nn.init.zeros_(self.prior_skip.weight)
+            nn.init.zeros_(self.prior_skip.bias)
+
+    @property
+    def in_channels(self) -> int:
+        return 4 if self.spec.prior else 2
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``x`` (B, 2, H, W) -> dict of 1/8-resolution outputs (see module docstring)."""
+        """``x`` (B, 2 or 4, H, W) -> dict of 1/8-resolution outputs (see module docstring)."""
         mask8 = (nn.functional.avg_pool2d((x[:, 1:2] > 0).float(), STRIDE) > 0.5).float()
-        f = self.features(x)
+        f = self.features(x[:, :2])
         out: dict[str, torch.Tensor] = {"mask": mask8}
         if self.spec.variant == "plain":
             g_in = f
@@ -111,7 +124,12 @@ class GradNet(nn.Module):
             out["orientation"] = torch.softmax(self.ori_out(fo), dim=1) * mask8
             out["period"] = self.per_out(fp) * mask8
             g_in = torch.cat([fo, fp], 1) if self.spec.variant == "ours" else f
-        out["slope"] = self.grad_out(self.grad_block(g_in)) * mask8
+        if self.spec.prior:
+            prior8 = nn.functional.avg_pool2d(x[:, 2:4], STRIDE)
+            slope = self.grad_out(self.grad_block(torch.cat([g_in, prior8], 1))) + self.prior_skip(prior8)
+        else:
+            slope = self.grad_out(self.grad_block(g_in))
+        out["slope"] = slope * mask8
         return out
 
 
@@ -150,7 +168,7 @@ def count_flops(spec: ModelSpec, height: int, width: int) -> int:
 
     hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
     with torch.no_grad():
-        model.eval()(torch.zeros(1, 2, height, width))
+        model.eval()(torch.zeros(1, model.in_channels, height, width))
     for h in hs:
         h.remove()
     return total

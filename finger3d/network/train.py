@@ -40,6 +40,7 @@ class TrainConfig:
     variant: str = "ours"
     widths: tuple[int, int, int] = (8, 16, 32)
     head: int = 32
+    prior: bool = False                # ellipse-prior slope as extra input (ModelSpec.prior)
     seed: int = 0
     patch: int = 160                   # preprocessed px (multiple of 8)
     batch_size: int = 8
@@ -62,8 +63,15 @@ class TrainConfig:
 
 # ----------------------------------------------------------------------------- dataset cache
 
-def _cache_key(path: str, extra: str) -> str:
-    return hashlib.sha1(f"{Path(path).resolve()}|{extra}".encode()).hexdigest()[:16]
+def cache_name(image: str | Path, source: str | Path) -> str:
+    """File name of a prepared capture in the cache: the image's stem and a key of the label
+    source's path and modification time and of the preprocessing settings (the pipeline's
+    default ``PreprocessConfig``), so a changed truth file or a changed default prepares anew."""
+    from ..config import PreprocessConfig
+
+    src = Path(source)
+    key = hashlib.sha1(f"{src.resolve()}|{src.stat().st_mtime_ns}|{PreprocessConfig()!r}".encode())
+    return f"{Path(image).stem}-{key.hexdigest()[:16]}.npz"
 
 
 def prepare_dataset(folder: str | Path, cache: str | Path | None = None,
@@ -93,8 +101,7 @@ def prepare_dataset(folder: str | Path, cache: str | Path | None = None,
         src = it.get("truth") or it.get("depth")
         if not Path(src).exists():
             continue
-        key = _cache_key(src, f"{Path(src).stat().st_mtime_ns}")
-        cpath = cache / f"{Path(it['image']).stem}-{key}.npz"
+        cpath = cache / cache_name(it["image"], src)
         if str(cpath) in loaded:
             samples.append(loaded[str(cpath)])
             continue
@@ -149,12 +156,13 @@ def split_by_finger(samples: list[Sample], val_fraction: float, seed: int
 @torch.no_grad()
 def cell_errors(model: GradNet, samples: list[Sample]) -> dict[str, float]:
     """Mean over ``samples`` of the per-image cell-level errors (whole image through the net)."""
-    from .infer import network_input, pad_to_stride
+    from .infer import cells_to_pixels, network_input, pad_to_stride
 
     model.eval()
     acc: dict[str, list[float]] = {k: [] for k in VAL_KEYS}
     for s in samples:
-        x, _ = pad_to_stride(network_input(s.image.astype(np.float32) / 255.0, s.mask))
+        prior = cells_to_pixels(s.prior8, s.mask.shape) if model.spec.prior else None
+        x, _ = pad_to_stride(network_input(s.image.astype(np.float32) / 255.0, s.mask, prior))
         out = model(torch.from_numpy(x)[None])
         h, w = s.mask8.shape
         m = s.mask8 & (out["mask"][0, 0, :h, :w].numpy() > 0.5)
@@ -238,12 +246,28 @@ def _lr_at(cfg: TrainConfig, epoch: int, step: int) -> float:
 
 
 def _load_init(model: GradNet, path: str) -> None:
-    """Copy the weights in ``path`` into ``model``; their spec must be the run's spec."""
+    """Copy the weights in ``path`` into ``model``; their spec must be the run's spec, or the
+    same without the prior input (then the prior's new weights start at zero, so the model
+    starts out computing exactly what the init weights compute)."""
     init_model, _ = load_weights(path)
-    if init_model.spec != model.spec:
+    if init_model.spec != model.spec and replace(init_model.spec, prior=model.spec.prior) != model.spec:
         raise ConfigError(f"{path}: --init weights are {init_model.spec}, the run asks for "
                           f"{model.spec}; pass the same --variant/--widths/--head")
-    model.load_state_dict(init_model.state_dict())
+    if init_model.spec == model.spec or init_model.spec.prior:
+        if init_model.spec != model.spec:
+            raise ConfigError(f"{path}: --init weights take the prior input, the run does not "
+                              "(pass --prior)")
+        model.load_state_dict(init_model.state_dict())
+        return
+    state = model.state_dict()
+    first = "grad_block.0.0.weight"          # the gradient block's first convolution
+    for k, v in init_model.state_dict().items():
+        if k == first:
+            state[k] = torch.zeros_like(state[k])
+            state[k][:, : v.shape[1]] = v
+        else:
+            state[k] = v
+    model.load_state_dict(state)
 
 
 def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = True,
@@ -278,7 +302,8 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
         f"{len(val_s)} held-out")
 
     torch.manual_seed(cfg.seed)
-    model = GradNet(ModelSpec(variant=cfg.variant, widths=tuple(cfg.widths), head=cfg.head))
+    model = GradNet(ModelSpec(variant=cfg.variant, widths=tuple(cfg.widths), head=cfg.head,
+                              prior=cfg.prior))
     if cfg.init:
         _load_init(model, cfg.init)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -313,7 +338,7 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
         for step in bar:
             for g in opt.param_groups:
                 g["lr"] = _lr_at(cfg, epoch, step)
-            x, lab = batch(pool, cfg.batch_size, cfg.patch, rng, cfg.augment)
+            x, lab = batch(pool, cfg.batch_size, cfg.patch, rng, cfg.augment, cfg.prior)
             outp = model(x)
             loss, terms = total_loss(outp, lab, cfg.loss)
             opt.zero_grad(set_to_none=True)
