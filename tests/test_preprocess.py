@@ -313,12 +313,21 @@ def test_ds1_device_print_period():
     assert abs(np.median(four) / DS1_SIRE_DISK_PERIOD_PX - 1) < 0.05
 
 
-@pytest.mark.xfail(reason="per finger the period-based scale follows the finger's own ridge period "
-                          "(the data notes: +-8%), not the rig's magnification: 2_6 and 1_4 are "
-                          "-12% / +21% by the autocorrelation reference too", strict=False)
-def test_ds1_scale_against_nominal(ds1_results):
+def test_ds1_scale_against_nominal_median(ds1_results):
+    """The issue's median goal vs the rig's magnification: 5%. Measured with the default
+    x-signature estimator +3.5% (the Fourier estimator: +6.0%)."""
     err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _, _ in ds1_results.values()])
-    assert abs(np.median(err)) < 0.05 and np.all(np.abs(err) < 0.10)
+    assert abs(np.median(err)) < 0.05, err
+
+
+@pytest.mark.xfail(reason="per finger the period-based scale follows the finger's own ridge period "
+                          "in the disk, not the rig's magnification: 1_4 +15.3%, 2_6 -10.6% "
+                          "(the autocorrelation of the same disk agrees within 4.4%), while "
+                          "matching confirms the rig's magnification for every finger "
+                          "(tools/ds1_scale_sweep.py)", strict=True)
+def test_ds1_scale_against_nominal_every_image(ds1_results):
+    err = np.array([p.scale / DS1_NOMINAL_SCALE - 1 for p, _, _ in ds1_results.values()])
+    assert np.all(np.abs(err) < 0.10), err
 
 
 # --------------------------------------------------------------------------------- synthetic
