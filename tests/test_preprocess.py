@@ -286,10 +286,10 @@ def test_ds1_scale_against_sire(ds1_results):
 def test_ds1_scale_against_autocorrelation(ds1_results):
     """The estimator against an independent one on the same disk of each real photo: the lag of
     the first peak of the mean autocorrelation across the ridges (unbiased within 1% on
-    print-like synthetic ridges, tests/test_ridges.py). Real skin reads 2-4% shorter by the
-    Fourier estimate than by the autocorrelation (lines not quite perpendicular to noisy ridges
-    make the latter long by ~1%); measured: median +1.1%, largest +7.4% (1_2, where the Fourier
-    estimate is 6.96 px and the autocorrelation 7.44 px), hence 8% per image."""
+    print-like synthetic ridges, tests/test_ridges.py). Measured with the default x-signature:
+    median -0.9%, largest +7.6% (2_7; the Fourier estimator: median +1.1%, largest +7.4% on
+    1_2, real skin reading 2-4% shorter by it), hence 8% per image (deterministic: same input,
+    same code, same number)."""
     err = np.array([p.scale / s - 1 for p, _, s in ds1_results.values()])
     assert abs(np.median(err)) < 0.05, err
     assert np.all(np.abs(err) < 0.08), err
@@ -322,7 +322,7 @@ def test_ds1_scale_against_nominal_median(ds1_results):
 
 @pytest.mark.xfail(reason="per finger the period-based scale follows the finger's own ridge period "
                           "in the disk, not the rig's magnification: 1_4 +15.3%, 2_6 -10.6% "
-                          "(the autocorrelation of the same disk agrees within 4.4%), while "
+                          "(on 1_4 the autocorrelation of the same disk agrees within 4.4%), while "
                           "matching confirms the rig's magnification for every finger "
                           "(tools/ds1_scale_sweep.py)", strict=True)
 def test_ds1_scale_against_nominal_every_image(ds1_results):
