@@ -13,6 +13,7 @@ import viser
 from finger3d.config import PipelineConfig
 
 INTEGRATION_METHODS = ("least_squares", "two_path")
+PERIOD_METHODS = ("xsignature", "fourier", "autocorrelation")
 
 
 class Controls:
@@ -39,6 +40,10 @@ class Controls:
                                      initial_value=float(pre.target_ridge_period_px))
         self.disk = gui.add_slider("Central disk frac.", min=0.05, max=0.6, step=0.01,
                                    initial_value=float(pre.central_disk_fraction))
+        self.period_method = gui.add_dropdown("Period estimator", PERIOD_METHODS,
+                                              initial_value=pre.period_method,
+                                              hint="Estimator of the disk's ridge period, which sets "
+                                                   "the scale (x-signature: Hong et al.)")
         self.integration = gui.add_dropdown("Integration", INTEGRATION_METHODS,
                                             initial_value=integ.method)
         self.auto_roll = gui.add_checkbox("Estimate roll", initial_value=unw.roll_deg is None,
@@ -83,7 +88,7 @@ class Controls:
         self.threshold.on_update(threshold_moved)
         self.roll.on_update(roll_moved)
         for name in ("auto_yaw", "auto_threshold", "clahe_clip", "clahe_tile", "period", "disk",
-                     "integration", "auto_roll", "iterations"):
+                     "period_method", "integration", "auto_roll", "iterations"):
             getattr(self, name).on_update(changed(name))
 
         @self.reset.on_click
@@ -110,6 +115,7 @@ class Controls:
         self._set(self.clahe_tile, int(pre.clahe_tile_size))
         self._set(self.period, float(pre.target_ridge_period_px))
         self._set(self.disk, float(pre.central_disk_fraction))
+        self._set(self.period_method, pre.period_method)
         self._set(self.integration, config.integration.method)
         self._set(self.auto_roll, config.unwarp.roll_deg is None)
         self._set(self.roll, float(config.unwarp.roll_deg or 0.0))
@@ -136,6 +142,7 @@ class Controls:
             clahe_tile_size=int(self.clahe_tile.value),
             target_ridge_period_px=float(self.period.value),
             central_disk_fraction=float(self.disk.value),
+            period_method=self.period_method.value,
         )
         integ = dataclasses.replace(b.integration, method=self.integration.value)
         unw = dataclasses.replace(b.unwarp, nonparametric_iterations=int(self.iterations.value),

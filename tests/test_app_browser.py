@@ -140,7 +140,7 @@ def test_page_loads_with_controls(page, app_server):
     _close_notifications(page)
     page.screenshot(path=str(ARTIFACTS / "app-loaded.png"))
     for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Target period (px)",
-                  "Central disk frac.", "Integration", "Non-param. iters", "Mesh colour"):
+                  "Central disk frac.", "Period estimator", "Integration", "Non-param. iters", "Mesh colour"):
         assert page.get_by_text(label, exact=True).count() >= 1, label
     assert page.locator("[role=slider]").count() >= 6
     for name in ("Load sample", "Upload photo", "Reset parameters", "Mesh (PLY)", "Mesh (GLB)",
