@@ -5,7 +5,7 @@ image normalised to zero mean / unit std inside the mask (0 outside), channel 1 
 coded +1 inside the finger and -1 outside (so zero padding at a patch border reads as
 "unknown", not as "background"). H and W must be multiples of 8. With ``ModelSpec.prior``
 two more channels carry the ellipse-prior slope of the *whole* silhouette
-(``finger3d.network.infer.prior_channels``): the gradient block sees where a cell lies in
+(``finger3d.network.infer.prior_cells``, repeated over each 8x8 cell): the gradient block sees where a cell lies in
 the finger's cross-section, which its ~200 px receptive field cannot see on a 300 px wide
 finger; the image features are computed from channels 0-1 alone.
 

@@ -250,17 +250,18 @@ def _load_init(model: GradNet, path: str) -> None:
     same without the prior input (then the prior's new weights start at zero, so the model
     starts out computing exactly what the init weights compute)."""
     init_model, _ = load_weights(path)
-    if init_model.spec != model.spec and replace(init_model.spec, prior=model.spec.prior) != model.spec:
-        raise ConfigError(f"{path}: --init weights are {init_model.spec}, the run asks for "
-                          f"{model.spec}; pass the same --variant/--widths/--head")
-    if init_model.spec == model.spec or init_model.spec.prior:
-        if init_model.spec != model.spec:
-            raise ConfigError(f"{path}: --init weights take the prior input, the run does not "
-                              "(pass --prior)")
+    if init_model.spec == model.spec:
         model.load_state_dict(init_model.state_dict())
         return
+    if init_model.spec.prior or replace(init_model.spec, prior=True) != model.spec:
+        hint = ("the run does not take the prior input (pass --prior)" if init_model.spec.prior
+                else "pass the same --variant/--widths/--head")
+        raise ConfigError(f"{path}: --init weights are {init_model.spec}, the run asks for "
+                          f"{model.spec}; {hint}")
+    # the same network plus the prior input: the gradient block's first convolution gets zero
+    # weights for the two new channels (and prior_skip starts at zero), the rest is copied
     state = model.state_dict()
-    first = "grad_block.0.0.weight"          # the gradient block's first convolution
+    first = "grad_block.0.0.weight"
     for k, v in init_model.state_dict().items():
         if k == first:
             state[k] = torch.zeros_like(state[k])
