@@ -127,3 +127,23 @@ def test_plain_variant_has_gradient_terms_only():
     _, terms = total_loss({"mask": mask[:, None], "slope": torch.ones(1, 2, 4, 4)}, labels)
     assert set(terms) == {"grad_mse", "grad_smooth", "total"}
     assert terms["total"] == pytest.approx(100 * 2.0)
+
+
+def test_lowfreq_term_weighs_regional_bias_not_cell_noise():
+    from finger3d.network.losses import lowfreq_gradient_loss, total_loss
+
+    torch.manual_seed(0)
+    target = torch.randn(2, 2, 8, 8)
+    mask = torch.ones(2, 8, 8)
+    assert float(lowfreq_gradient_loss(target, target, mask)) == 0.0
+    bias = lowfreq_gradient_loss(target + 0.3, target, mask)            # one sign everywhere
+    sign = torch.tensor([[1.0, -1.0], [-1.0, 1.0]]).repeat(4, 4)        # checkerboard +-0.3
+    noise = lowfreq_gradient_loss(target + 0.3 * sign, target, mask)
+    assert abs(float(bias) - 2 * 0.09) < 1e-5 and float(noise) < 1e-9   # both channels
+    # in the total only when asked for
+    out = {"mask": torch.ones(2, 1, 8, 8), "slope": target + 0.3}
+    lab = {"mask": mask, "slope": target}
+    base, t0 = total_loss(out, lab, LossConfig())
+    more, t1 = total_loss(out, lab, LossConfig(lowfreq=2.0))
+    assert "grad_lowfreq" not in t0 and abs(t1["grad_lowfreq"] - 0.18) < 1e-5
+    assert abs(float(more - base) - 100.0 * 2.0 * 0.18) < 1e-3

@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "as two more inputs (with --init from weights without it, those start at 0)")
     p.add_argument("--sigma", type=float, default=d.loss.sigma,
                    help="eq. 5 weight kernel, slope units (gradient / 0.05 mm)")
+    p.add_argument("--lowfreq", type=float, default=d.loss.lowfreq,
+                   help="weight of the slope error averaged over 4x4 cells (32 px) in the gradient "
+                        "loss (default 0: the paper's loss)")
     p.add_argument("--threads", type=int, default=d.threads)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after the epoch that crosses this wall time")
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                       patch=args.patch, batch_size=args.batch, steps_per_epoch=args.steps,
                       epochs_front=args.epochs_front, epochs_side=args.epochs_side, lr=args.lr,
                       lr_side=args.lr_side, threads=args.threads, max_minutes=args.max_minutes,
-                      loss=replace(LossConfig(), sigma=args.sigma),
+                      loss=replace(LossConfig(), sigma=args.sigma, lowfreq=args.lowfreq),
                       init=str(args.init) if args.init else None)
     cache = Path(data) / ".gradnet-cache"
     meta = train(cfg, resume=not args.no_resume, progress=not args.quiet, cache=cache)

@@ -37,6 +37,8 @@ class LossConfig:
     lambda_ped: float = 20.0
     lambda_grad: float = 100.0
     label_sigma_deg: float = 3.0  # width of the Gaussian orientation label (FingerNet style)
+    lowfreq: float = 0.0    # weight (inside L_grad) of the slope error averaged over 4x4 cells
+    lowfreq_cells: int = 4  # ... (32 px): the part of the error that integrates into depth
 
 
 def orientation_labels(target_deg: torch.Tensor, n: int = 180, sigma_deg: float = 3.0) -> torch.Tensor:
@@ -114,6 +116,19 @@ def gradient_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     return data, cfg.gamma * _pair_diffs(pred, mask, w)
 
 
+def lowfreq_gradient_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                          cells: int = 4) -> torch.Tensor:
+    """Squared norm of the slope error averaged over ``cells`` x ``cells`` blocks of labelled
+    cells, mean over the blocks weighted by their labelled share. Errors of one sign over a
+    region integrate into depth; independent cell errors largely cancel, so this term weighs
+    the first and not the second (0 for a perfect prediction)."""
+    m = mask.unsqueeze(1)
+    num = F.avg_pool2d((pred - target) * m, cells, ceil_mode=True)
+    den = F.avg_pool2d(m, cells, ceil_mode=True)
+    err = ((num / den.clamp_min(EPS)) ** 2).sum(1)
+    return (err * den[:, 0]).sum() / den.sum().clamp_min(EPS)
+
+
 def total_loss(out: dict[str, torch.Tensor], labels: dict[str, torch.Tensor],
                cfg: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 6: lambda1 L_ori + lambda2 L_ped + lambda3 L_grad.
@@ -133,5 +148,9 @@ def total_loss(out: dict[str, torch.Tensor], labels: dict[str, torch.Tensor],
     gm, gs = gradient_loss(out["slope"], labels["slope"], m, cfg)
     terms.update(grad_mse=gm, grad_smooth=gs)
     total = total + cfg.lambda_grad * (gm + gs)
+    if cfg.lowfreq > 0:
+        lf = lowfreq_gradient_loss(out["slope"], labels["slope"], m, cfg.lowfreq_cells)
+        terms["grad_lowfreq"] = lf
+        total = total + cfg.lambda_grad * cfg.lowfreq * lf
     terms["total"] = total
     return total, {k: float(v.detach()) for k, v in terms.items()}

@@ -27,7 +27,8 @@ from .losses import LossConfig, total_loss
 from .model import GradNet, ModelSpec, orientation_from_vector, orientation_vector
 from .weights import load_weights, save_weights
 
-LOSS_KEYS = ("total", "ori_ce", "ori_coh", "ped_mse", "ped_smooth", "grad_mse", "grad_smooth")
+LOSS_KEYS = ("total", "ori_ce", "ori_coh", "ped_mse", "ped_smooth", "grad_mse", "grad_smooth",
+             "grad_lowfreq")
 VAL_KEYS = ("val_slope_rmse", "val_grad_rmse_mm_px", "val_ori_err_deg", "val_period_rmse_px")
 
 
