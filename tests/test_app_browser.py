@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"
 UPLOAD_LIMIT = 2**20  # small limit so the oversize test sends little
 RUN_TIMEOUT_S = 150.0
+SETTLE_S = 1.5  # a finished run's status must hold this long (s)
 
 pytestmark = [
     pytest.mark.browser,
@@ -81,7 +82,12 @@ def _status(page) -> str:
 
 
 def _wait_done(page, previous: str | None = None, timeout: float = RUN_TIMEOUT_S) -> str:
-    """Wait until the status line says a run finished (and differs from ``previous``)."""
+    """Wait until the status line says a run finished (and differs from ``previous``).
+
+    The status must then stay the same for ``SETTLE_S``: a burst of slider events slower than
+    the app's debounce runs twice, and the second run replaces the panels after the first one
+    said "done in".
+    """
     t0 = time.time()
     while time.time() - t0 < timeout:
         loc = page.locator('[data-role="status"]')
@@ -89,11 +95,29 @@ def _wait_done(page, previous: str | None = None, timeout: float = RUN_TIMEOUT_S
             text = loc.first.inner_text()
             if "done in" in text and text != previous and page.locator(
                     '[data-panel="unwarp-rotate+unwarp"] img').count():
-                return text
+                page.wait_for_timeout(SETTLE_S * 1000)
+                if page.locator('[data-role="status"]').count() and \
+                        page.locator('[data-role="status"]').first.inner_text() == text:
+                    return text
+                continue
         if page.locator('[data-role="error"]').count():
             raise AssertionError(f"the app reported an error: {_status(page)}")
         page.wait_for_timeout(250)
     raise AssertionError(f"no finished run after {timeout:.0f} s; status: {_status(page)!r}")
+
+
+def _panel_shot(page, name: str, path: Path, tries: int = 3) -> None:
+    """Screenshot of ``[data-panel=name]`` for the artifacts; retried if the panel is re-rendered."""
+    from playwright.sync_api import Error
+
+    for attempt in range(tries):
+        try:
+            page.locator(f'[data-panel="{name}"]').screenshot(path=str(path))
+            return
+        except Error:
+            if attempt == tries - 1:
+                raise
+            page.wait_for_timeout(500)
 
 
 def _panel_pixels(page, name: str) -> np.ndarray:
@@ -156,13 +180,13 @@ def test_page_loads_with_controls(page, app_server):
 def test_yaw_slider_changes_unwarps(page, app_server):
     before = {m: _panel_pixels(page, f"unwarp-{m}") for m in ("ellipsoidal", "rotate+unwarp")}
     status = _status(page)
-    page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-before.png"))
+    _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-before.png")
     slider = page.locator('[role=slider][aria-valuemin="-60"]')
     slider.focus()
     for _ in range(6):
         slider.press("ArrowRight")
     _wait_done(page, previous=status)
-    page.locator('[data-panel="unwarp-ellipsoidal"]').screenshot(path=str(ARTIFACTS / "app-unwarp-after.png"))
+    _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-after.png")
     session = _session_of(app_server, 0)
     assert session.result.config.preprocess.yaw_deg is not None  # the override reached the config
     for m, old in before.items():
