@@ -5,6 +5,7 @@ import csv
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from finger3d.cli import main
 from finger3d.synth import SynthConfig, generate_finger, load_truth
@@ -89,3 +90,41 @@ def test_pose_jitter_options_keep_the_fingers_and_are_recorded(tmp_path, capsys)
 def test_pose_jitter_out_of_range(tmp_path, capsys):
     assert main(["synth", "--pitch-sd", "-1", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert "--pitch-sd" in capsys.readouterr().err
+
+
+def test_period_field_variation_scales_the_variation_with_the_same_draws():
+    from finger3d.synth.master import period_field
+
+    fields, next_draws = [], []
+    for variation in (0.0, 0.5, 1.0):
+        rng = np.random.default_rng(3)
+        fields.append(period_field((200, 160), (80.0, 110.0), 0.5, rng, variation=variation))
+        next_draws.append(rng.random())
+    flat, half, full = fields
+    assert np.ptp(flat) < 1e-3 * flat.mean()               # one period everywhere
+    spread = [float(np.std(f / f.mean())) for f in (half, full)]
+    assert 0.01 < spread[1] < 0.15 and spread[0] == pytest.approx(spread[1] / 2, rel=0.1)
+    for f in fields:                                        # the mean period is kept
+        assert f.mean() == pytest.approx(0.5 / 0.0508, rel=1e-3)
+    assert next_draws[0] == next_draws[1] == next_draws[2]  # same random stream afterwards
+
+
+def test_period_variation_option_keeps_the_finger_and_is_recorded(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = ["--fingers", "1", "--captures", "1", "--views", "front", "--contact", "0",
+            "--seed", "7", "--no-progress"]
+    assert main(["synth", *args, "--out", str(a)]) == 0
+    assert main(["synth", *args, "--period-variation", "0", "--out", str(b)]) == 0
+    ma, mb = (load_truth(f / "finger00000_master.npz") for f in (a, b))
+    assert ma.meta["shape"] == mb.meta["shape"] and ma.meta["mean_period_mm"] == mb.meta["mean_period_mm"]
+    pa, pb = (np.asarray(m.period, np.float64)[m.mask] for m in (ma, mb))
+    # the grown pattern keeps some variation of its own (singularities): 8% -> 5% here
+    assert np.std(pb) / np.mean(pb) < 0.75 * np.std(pa) / np.mean(pa)
+    assert '"period_variation": 0.0' in (b / "synth.json").read_text()
+    # a folder recorded before the option existed resumes with the default
+    record = (a / "synth.json").read_text().replace(',\n "period_variation": 1.0', "")
+    (a / "synth.json").write_text(record)
+    assert "period_variation" not in record
+    assert main(["synth", *args, "--out", str(a)]) == 0
+    assert main(["synth", *args, "--period-variation", "3", "--out", str(tmp_path / "c")]) == 2
+    assert "--period-variation" in capsys.readouterr().err

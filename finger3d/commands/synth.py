@@ -6,7 +6,8 @@
 ``--pitch-sd`` / ``--roll-sd`` set the pose jitter (deg; defaults 5 and 4, ``SynthConfig``); with
 the same --seed a set made with other values holds the same fingers, textures, distances and
 yaws, only the pitch and the roll jitter differ (``--pitch-sd 0 --roll-sd 0``: a rig with a
-finger guide). The settings are recorded in ``synth.json``; resuming with other ones is refused.
+finger guide). ``--period-variation`` scales the variation of the ridge period over each finger
+(default 1; 0: one period per finger; the same fingers otherwise). The settings are recorded in ``synth.json``; resuming with other ones is refused.
 
 Deterministic: finger i is made from a seed derived from (--seed, i) alone, so the bytes do not
 depend on --workers. Resumable: finished fingers (all files + a done marker) are skipped on a
@@ -46,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--roll-sd", type=float, default=SynthConfig.roll_sd_deg, metavar="DEG",
                         help=f"finger roll jitter shared by the views, normal sd in deg "
                              f"(default {SynthConfig.roll_sd_deg:g})")
+    parser.add_argument("--period-variation", type=float, default=SynthConfig.period_variation,
+                        metavar="F", help="scale of the ridge period's variation over a finger "
+                        f"(default {SynthConfig.period_variation:g}; 0: one period per finger)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -61,7 +65,8 @@ def _record_settings(out: Path, settings: dict) -> None:
     if path.exists():
         try:
             old = json.loads(path.read_text())
-        except ValueError:
+            old = {"period_variation": 1.0, **old}   # records from before the option existed
+        except (ValueError, TypeError):
             raise ConfigError(f"{path}: not a readable settings record (JSON); remove it or "
                               "choose another --out") from None
         if old != settings:
@@ -86,7 +91,8 @@ def _make_one(index: int, seed: int, views: tuple[str, ...], captures: int, cont
     from ..synth.dataset import finger_seed, generate_finger, write_finger
 
     cfg = replace(SynthConfig(), tip_direction=settings["tip_direction"],
-                  pitch_sd_deg=settings["pitch_sd_deg"], roll_sd_deg=settings["roll_sd_deg"])
+                  pitch_sd_deg=settings["pitch_sd_deg"], roll_sd_deg=settings["roll_sd_deg"],
+                  period_variation=settings["period_variation"])
     sample = generate_finger(finger_seed(seed, index), views=views, captures=captures,
                              contact=contact, config=cfg, finger=index)
     return write_finger(sample, out, compresslevel=compress if compress == "lzma" else int(compress))
@@ -111,9 +117,12 @@ def run(args: argparse.Namespace) -> int:
     for name in ("pitch_sd", "roll_sd"):
         if not 0.0 <= getattr(args, name) <= 30.0:
             raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 30] deg")
+    if not 0.0 <= args.period_variation <= 2.0:
+        raise ConfigError("--period-variation must be in [0, 2]")
     out = check_writable_dir(args.out)
     settings = {"seed": args.seed, "tip_direction": args.tip_direction,
-                "pitch_sd_deg": float(args.pitch_sd), "roll_sd_deg": float(args.roll_sd)}
+                "pitch_sd_deg": float(args.pitch_sd), "roll_sd_deg": float(args.roll_sd),
+                "period_variation": float(args.period_variation)}
     _record_settings(Path(out), settings)
     indices = range(args.start, args.start + args.fingers)
     rows: list[dict] = []

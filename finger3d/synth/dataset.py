@@ -49,6 +49,7 @@ class SynthConfig:
     texture_phi_deg: float = 125.0                 # ridges drawn up to here (then fade)
     crease_mm: float = 22.0                        # ridges end this far below the pad centre
     growth: GaborGrowth = field(default_factory=GaborGrowth)
+    period_variation: float = 1.0                  # scale of the ridge period's variation (0: flat)
 
 
 @dataclass
@@ -140,7 +141,7 @@ def generate_finger(seed: int, views=("front", "left", "right"), captures: int =
     tables = shape.arc_length_tables()
     (mh, mw), centre, mask = _master_layout(shape, tables, config)
     master = generate_master_print(np.random.default_rng(s_master), (mh, mw), centre, mask,
-                                   growth=config.growth)
+                                   growth=config.growth, period_variation=config.period_variation)
     texture = MasterTexture.from_master(master)
     base_meta = {"seed": int(seed), "finger": int(finger), "shape": asdict(shape),
                  "pattern": master.pattern, "mean_period_mm": master.mean_period_mm}

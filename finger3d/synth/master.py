@@ -123,17 +123,19 @@ def orientation_field(shape: tuple[int, int], centre_xy: tuple[float, float], pa
 # ---------------------------------------------------------------------------------- period
 
 def period_field(shape: tuple[int, int], centre_xy: tuple[float, float], mean_period_mm: float,
-                 rng: np.random.Generator, pixel_mm: float = PRINT_PIXEL_MM) -> np.ndarray:
+                 rng: np.random.Generator, pixel_mm: float = PRINT_PIXEL_MM,
+                 variation: float = 1.0) -> np.ndarray:
     """Ridge period map in master pixels: smooth, mean ``mean_period_mm``, +-~10% variation.
 
     Ridges are a little denser toward the tip and sparser toward the first crease, plus a
-    smooth random term with a correlation length of ~6 mm.
+    smooth random term with a correlation length of ~6 mm. ``variation`` scales the relative
+    variation (0: one period everywhere); the random draws are the same for every value.
     """
     h, w = shape
     y_up = (centre_xy[1] - np.arange(h, dtype=np.float32))[:, None] * pixel_mm
     trend = 1.0 - 0.006 * np.clip(y_up, -15.0, 15.0)
     rel = trend * (1.0 + 0.05 * smooth_noise(rng, shape, 6.0 / pixel_mm))
-    rel = np.clip(rel, 0.82, 1.18)
+    rel = 1.0 + variation * (np.clip(rel, 0.82, 1.18) - 1.0)
     rel = rel / rel.mean()
     return (mean_period_mm / pixel_mm * rel).astype(np.float32)
 
@@ -291,13 +293,15 @@ def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
                           centre_xy: tuple[float, float] | None = None,
                           mask: np.ndarray | None = None, pattern: str | None = None,
                           mean_period_mm: float | None = None,
-                          growth: GaborGrowth = GaborGrowth()) -> MasterPrint:
+                          growth: GaborGrowth = GaborGrowth(),
+                          period_variation: float = 1.0) -> MasterPrint:
     """Generate a master fingerprint (500 ppi).
 
     ``shape``: (rows, cols) of the print. ``centre_xy``: pad-centre pixel (default: the middle,
     slightly below). ``mask``: fingerprint area (default: an ellipse filling the frame).
     ``pattern``: one of ``PATTERNS`` (default: drawn with realistic frequencies).
-    ``mean_period_mm``: default drawn uniformly in [0.42, 0.55] mm.
+    ``mean_period_mm``: default drawn uniformly in [0.42, 0.55] mm. ``period_variation``: scale
+    of the period's variation over the print (``period_field``).
     """
     rng = as_rng(rng_or_seed)
     h, w = shape
@@ -311,7 +315,7 @@ def generate_master_print(rng_or_seed, shape: tuple[int, int] = (720, 640),
         mean_period_mm = float(rng.uniform(0.42, 0.55))
     cores, deltas = _singularities_mm(pattern, rng)
     theta = orientation_field(shape, centre_xy, pattern, cores, deltas, rng)
-    target = period_field(shape, centre_xy, mean_period_mm, rng)
+    target = period_field(shape, centre_xy, mean_period_mm, rng, variation=period_variation)
     ridge_pm, response = grow_ridges(theta, target, rng, growth)
     period = measured_period(response, theta, target)
     if mask is None:
