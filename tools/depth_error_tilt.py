@@ -8,6 +8,12 @@ For each capture (pipeline with the shipped weights, truth brought into the prep
 RMSE, after removing the best offset, after the best plane a x + b y + c (x, y in mm), the
 plane's slopes a, b (dimensionless) and the capture's pitch and roll (deg, from the generator's
 meta). Last lines: RMS over captures per pose.
+
+Column "pitch only": the depth RMSE (best offset removed) that the capture's pitch alone causes
+in a method that is exact in every other way but does not see the pitch (it reconstructs the
+finger as if it lay flat): tan(pitch) times the spread of the position along the finger, in mm.
+A tilt of a few degrees changes the projected ridge period by < 0.5%, so a ridge-texture method
+is such a method; the column bounds what it can reach on a set with pitch jitter.
 """
 from __future__ import annotations
 
@@ -28,9 +34,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=Path, help="a `finger3d synth` folder")
     args = ap.parse_args(argv)
-    per_pose: dict[str, list[tuple[float, float, float]]] = {"front": [], "side": []}
+    per_pose: dict[str, list[tuple[float, ...]]] = {"front": [], "side": []}
     print(f"{'capture':24s} {'rmse':>6s} {'offset':>7s} {'plane':>6s} {'slope x':>8s} {'slope y':>8s} "
-          f"{'pitch':>6s} {'roll':>6s}")
+          f"{'pitch':>6s} {'roll':>6s} {'pitch only':>10s}")
     for npz in sorted(glob.glob(str(args.folder / "*_c*_*.npz"))):
         view = Path(npz).stem.split("_")[-1]
         if view not in ("front", "left", "right"):
@@ -44,16 +50,20 @@ def main(argv=None) -> int:
         ys, xs = np.nonzero(region)
         a = np.stack([xs * PIXEL_MM, ys * PIXEL_MM, np.ones(xs.size)], 1)
         coef, *_ = np.linalg.lstsq(a, err, rcond=None)
-        row = (np.sqrt(np.mean(err ** 2)), np.std(err), np.sqrt(np.mean((err - a @ coef) ** 2)))
-        per_pose["front" if view == "front" else "side"].append(row)
         pose = truth.meta["pose"]
+        mm_per_px = truth.meta["mm_per_px_at_pad"] / rec.prep.scale   # real mm per preprocessed px
+        pitch_only = abs(np.tan(np.radians(pose["pitch_deg"]))) * np.std(ys) * mm_per_px
+        row = (np.sqrt(np.mean(err ** 2)), np.std(err), np.sqrt(np.mean((err - a @ coef) ** 2)),
+               pitch_only)
+        per_pose["front" if view == "front" else "side"].append(row)
         print(f"{Path(npz).stem:24s} {row[0]:6.3f} {row[1]:7.3f} {row[2]:6.3f} {coef[0]:+8.3f} "
-              f"{coef[1]:+8.3f} {pose['pitch_deg']:+6.1f} {pose['roll_deg']:+6.1f}", flush=True)
+              f"{coef[1]:+8.3f} {pose['pitch_deg']:+6.1f} {pose['roll_deg']:+6.1f} {pitch_only:10.3f}",
+              flush=True)
     for pose, rows in per_pose.items():
         if rows:
             r = np.sqrt(np.mean(np.square(rows), 0))
             print(f"{pose}: RMS over {len(rows)} captures: rmse {r[0]:.3f} mm, offset removed "
-                  f"{r[1]:.3f} mm, plane removed {r[2]:.3f} mm")
+                  f"{r[1]:.3f} mm, plane removed {r[2]:.3f} mm; the pitch alone {r[3]:.3f} mm")
     return 0
 
 
