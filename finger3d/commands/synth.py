@@ -7,7 +7,8 @@
 the same --seed a set made with other values holds the same fingers, textures, distances and
 yaws, only the pitch and the roll jitter differ (``--pitch-sd 0 --roll-sd 0``: a rig with a
 finger guide). ``--period-variation`` scales the variation of the ridge period over each finger
-(default 1; 0: one period per finger; the same fingers otherwise). The settings are recorded in ``synth.json``; resuming with other ones is refused.
+(default 1; 0: one target period per finger; the same fingers otherwise). The settings are
+recorded in ``synth.json``; resuming with other ones is refused.
 
 Deterministic: finger i is made from a seed derived from (--seed, i) alone, so the bytes do not
 depend on --workers. Resumable: finished fingers (all files + a done marker) are skipped on a

@@ -135,7 +135,9 @@ def period_field(shape: tuple[int, int], centre_xy: tuple[float, float], mean_pe
     y_up = (centre_xy[1] - np.arange(h, dtype=np.float32))[:, None] * pixel_mm
     trend = 1.0 - 0.006 * np.clip(y_up, -15.0, 15.0)
     rel = trend * (1.0 + 0.05 * smooth_noise(rng, shape, 6.0 / pixel_mm))
-    rel = 1.0 + variation * (np.clip(rel, 0.82, 1.18) - 1.0)
+    rel = np.clip(rel, 0.82, 1.18)
+    if variation != 1.0:   # (the default leaves the arithmetic, and so the bytes, as they were)
+        rel = 1.0 + variation * (rel - 1.0)
     rel = rel / rel.mean()
     return (mean_period_mm / pixel_mm * rel).astype(np.float32)
 
