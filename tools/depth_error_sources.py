@@ -11,7 +11,10 @@ mean over captures of each pose, as in `finger3d eval-recon`):
 - true slopes where |slope| < 0.3, 0.3-0.7, 0.7-1.5, > 1.5: the network's gradient with the
   truth put in one band of the true slope magnitude (dimensionless);
 - true mean gx / true mean gx and gy: the network's gradient shifted so that its mean over the
-  finger is the truth's (a per-capture constant slope: the finger's slant across and its pitch).
+  finger is the truth's (a per-capture constant slope: the finger's slant across and its pitch);
+- true mm scale: the network's depth times the capture's real mm per preprocessed px over the
+  nominal 0.05 (the preprocessing fixes the ridge period, so a finger with wider ridges has
+  larger pixels); also the correlation of that scale with the best per-capture depth gain.
 
 Last line: the median and spread over captures of the network's gain in each band (predicted
 slope projected on the true direction / true slope magnitude).
@@ -45,12 +48,14 @@ def main(argv=None) -> int:
     with open(args.folder / "manifest.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["kind"] == "contactless" and r.get("truth")]
     labels = (["network"] + [f"true slopes where {lo:g} <= |slope| < {hi:g}" for lo, hi in BANDS]
-              + ["true mean gx", "true mean gx and gy"])
+              + ["true mean gx", "true mean gx and gy", "true mm scale"])
     errors: dict[str, list[list[float]]] = {"front": [], "side": []}
-    gains = []
+    gains, scales, best_gains = [], [], []
     for r in rows:
         prep = preprocess(read_image(args.folder / r["image"]), PreprocessConfig())
-        truth = truth_to_preprocessed(load_truth_file(args.folder / r["truth"]), prep)
+        raw_truth = load_truth_file(args.folder / r["truth"])
+        truth = truth_to_preprocessed(raw_truth, prep)
+        scale = raw_truth.meta["mm_per_px_at_pad"] / prep.scale / PIXEL_MM
         net = estimator.predict(prep.image, prep.mask).gradient
         net = np.where(prep.mask[None], net, np.nan).astype(np.float32)
         valid = truth["valid"] & np.isfinite(net).all(0)
@@ -65,11 +70,19 @@ def main(argv=None) -> int:
             for c in comps:
                 shifted[c] += np.mean(true_g[c][valid]) - np.mean(net[c][valid])
             variants.append(shifted)
+        variants.append(net * scale)
         row = []
         for g in variants:
             integ = integrate_config(g[0], g[1], prep.mask & np.isfinite(g).all(0),
                                      IntegrationConfig())
             row.append(capture_errors(truth, g, integ.depth, tuple(integ.start_xy)).dep)
+            if g is net:   # best gain of the network's depth against the truth
+                region = valid & np.isfinite(integ.depth)
+                sx, sy = integ.start_xy
+                d_true = (truth["depth"] - truth["depth"][int(sy), int(sx)])[region]
+                d_net = integ.depth[region]
+                best_gains.append(float(d_net @ d_true / max(d_net @ d_net, 1e-12)))
+        scales.append(scale)
         errors["side" if r["view"] in SIDE_VIEWS else "front"].append(row)
         along = (net * true_g).sum(0) / np.maximum((true_g ** 2).sum(0), 1e-12)
         gains.append([np.median(along[valid & (slope >= lo) & (slope < hi)])
@@ -81,6 +94,9 @@ def main(argv=None) -> int:
         cells = [np.mean([e[i] for e in errors[p]]) if errors[p] else np.nan
                  for p in ("front", "side")]
         print(f"{label:45s} {cells[0]:7.3f} {cells[1]:7.3f}")
+    print(f"correlation of the true mm scale ({min(scales):.2f}-{max(scales):.2f}) with the best "
+          f"per-capture depth gain ({min(best_gains):.2f}-{max(best_gains):.2f}): "
+          f"{np.corrcoef(scales, best_gains)[0, 1]:+.2f}")
     g = np.asarray(gains, float)
     print("network gain by band (median / sd over captures): " + ", ".join(
         f"{lo:g}-{hi:g}: {np.nanmedian(g[:, k]):.2f} / {np.nanstd(g[:, k]):.2f}"
