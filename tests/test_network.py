@@ -258,9 +258,65 @@ def test_init_starts_from_given_weights_and_rejects_another_spec(tmp_path):
     convs = [k for k, v in start.state_dict().items() if k.endswith("weight") and v.ndim == 4]
     assert convs and all(torch.equal(start.state_dict()[k], tuned[k]) for k in convs)
     from finger3d.errors import ConfigError
-    bad = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "bad"), "head": 16})
-    with pytest.raises(ConfigError, match="start.pt"):
-        train(bad, samples=samples, progress=False, log=lambda s: None)
+    for change in ({"head": 4}, {"variant": "plain"}):   # narrower, or another structure
+        bad = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "bad"), **change})
+        with pytest.raises(ConfigError, match="start.pt"):
+            train(bad, samples=samples, progress=False, log=lambda s: None)
+
+
+def _randomised(spec: ModelSpec, seed: int) -> GradNet:
+    """A GradNet with random weights and batch-norm statistics (as after training)."""
+    torch.manual_seed(seed)
+    model = GradNet(spec)
+    for mod in model.modules():
+        if isinstance(mod, torch.nn.BatchNorm2d):
+            mod.running_mean.normal_()
+            mod.running_var.uniform_(0.5, 2.0)
+            mod.weight.data.uniform_(0.5, 1.5)
+            mod.bias.data.normal_(0.0, 0.1)
+    for out in ("grad_out", "per_out"):
+        if hasattr(model, out):
+            torch.nn.init.normal_(getattr(model, out).weight, std=0.3)
+    return model.eval()
+
+
+@pytest.mark.parametrize("variant,prior", [("ours", False), ("parallel", False), ("plain", True)])
+def test_widen_keeps_the_function(variant, prior):
+    from finger3d.network.widen import widen
+
+    narrow = _randomised(ModelSpec(variant=variant, widths=(4, 8, 8), head=8, prior=prior), 3)
+    x = torch.randn(2, narrow.in_channels, 48, 48)
+    x[:, 1] = torch.where(torch.rand(2, 48, 48) > 0.2, 1.0, -1.0)
+    wide_spec = ModelSpec(variant=variant, widths=(6, 12, 16), head=12, prior=prior)
+    exact = widen(narrow, wide_spec, noise=0.0).eval()
+    assert count_parameters(exact) > count_parameters(narrow)
+    noisy = widen(narrow, wide_spec, noise=0.01).eval()
+    with torch.no_grad():
+        a, b, c = narrow(x), exact(x), noisy(x)
+    for key in a:
+        assert torch.allclose(a[key], b[key], atol=1e-5), key
+    change = float((a["slope"] - c["slope"]).abs().max())
+    assert 0.0 < change < 0.05 * float(a["slope"].abs().max())   # the copies differ a little
+    with pytest.raises(ValueError, match="narrow"):
+        widen(exact, narrow.spec)
+
+
+def test_init_from_narrower_weights_widens_them(tmp_path):
+    samples = [_sample(i, finger=f"f{i}") for i in range(3)]
+    start = _randomised(SMALL, 11)
+    save_weights(start, tmp_path / "start.pt")
+    cfg = TrainConfig(data="", out=str(tmp_path / "wide"), widths=(6, 12, 12), head=12,
+                      patch=64, batch_size=2, steps_per_epoch=1, epochs_front=1, epochs_side=0,
+                      lr=0.0, val_fraction=0.0, seed=5, plot=False, init=str(tmp_path / "start.pt"))
+    train(cfg, samples=samples, progress=False, log=lambda s: None)
+    wide = load_weights(tmp_path / "wide" / "gradnet.pt")[0].eval()
+    assert wide.spec.widths == (6, 12, 12) and wide.spec.head == 12
+    x = torch.randn(1, 2, 64, 64)
+    x[:, 1] = 1.0
+    with torch.no_grad():
+        a, b = start(x)["slope"], wide(x)["slope"]
+    # lr 0: only the widening's 1% noise (and batch-norm statistics of one step) separate them
+    assert float((a - b).abs().max()) < 0.1 * float(a.abs().max())
 
 
 def test_prior_input_starts_as_the_init_weights_and_learns(tmp_path):

@@ -246,11 +246,22 @@ def _lr_at(cfg: TrainConfig, epoch: int, step: int) -> float:
     return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t))))
 
 
-def _load_init(model: GradNet, path: str) -> None:
+def _load_init(model: GradNet, path: str, seed: int = 0) -> None:
     """Copy the weights in ``path`` into ``model``; their spec must be the run's spec, or the
     same without the prior input (then the prior's new weights start at zero, so the model
-    starts out computing exactly what the init weights compute)."""
+    starts out computing exactly what the init weights compute), or the same with fewer
+    channels (``widths`` / ``head``: the weights are widened by ``finger3d.network.widen``,
+    which keeps the function up to a 1% symmetry-breaking noise)."""
+    from .widen import widen
+
     init_model, _ = load_weights(path)
+    base = replace(model.spec, prior=init_model.spec.prior)
+    if (init_model.spec.widths, init_model.spec.head) != (base.widths, base.head):
+        try:
+            init_model = widen(init_model, base, seed=seed)
+        except ValueError as err:
+            raise ConfigError(f"{path}: --init weights are {init_model.spec}, the run asks for "
+                              f"{model.spec}: {err}") from None
     if init_model.spec == model.spec:
         model.load_state_dict(init_model.state_dict())
         return
@@ -307,7 +318,7 @@ def train(cfg: TrainConfig, samples: list[Sample] | None = None, resume: bool = 
     model = GradNet(ModelSpec(variant=cfg.variant, widths=tuple(cfg.widths), head=cfg.head,
                               prior=cfg.prior))
     if cfg.init:
-        _load_init(model, cfg.init)
+        _load_init(model, cfg.init, seed=cfg.seed)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rows: list[dict[str, Any]] = []
     start_epoch = 0
