@@ -47,7 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after the epoch that crosses this wall time")
     p.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
-                   help="start from these weights (fine-tune), e.g. assets/weights/gradnet.pt")
+                   help="start from these weights (fine-tune), e.g. assets/weights/gradnet.pt; "
+                        "weights with fewer --widths/--head channels are widened keeping "
+                        "their function (finger3d.network.widen)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--install", action="store_true",
                    help="copy the weights and the training log to assets/weights/")
