@@ -186,9 +186,15 @@ def test_yaw_slider_changes_unwarps(page, app_server):
     for _ in range(6):
         slider.press("ArrowRight")
     _wait_done(page, previous=status)
-    _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-after.png")
+    # the presses may arrive as several bursts: wait for the run of the slider's last value
+    target = float(slider.get_attribute("aria-valuenow"))
     session = _session_of(app_server, 0)
-    assert session.result.config.preprocess.yaw_deg is not None  # the override reached the config
+    t0 = time.time()
+    while session.result.config.preprocess.yaw_deg != target and time.time() - t0 < RUN_TIMEOUT_S:
+        page.wait_for_timeout(250)
+    _wait_done(page)
+    assert session.result.config.preprocess.yaw_deg == target  # the override reached the config
+    _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-after.png")
     for m, old in before.items():
         assert _differ(old, _panel_pixels(page, f"unwarp-{m}")) > 2.0, m
 
