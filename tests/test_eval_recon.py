@@ -1,7 +1,8 @@
 """finger3d.evaluation.reconstruction: the depth error figures on hand-made maps."""
 import numpy as np
 
-from finger3d.evaluation.reconstruction import capture_errors, tilt_aligned_rmse
+from finger3d.evaluation.reconstruction import (_erode, capture_errors, pitch_only_rmse,
+                                                 tilt_aligned_rmse)
 from finger3d.units import PIXEL_MM
 
 
@@ -36,3 +37,18 @@ def test_capture_errors_tilted_reconstruction():
     assert r.dep > 0.05
     assert r.dep_aligned > 0.05
     assert r.dep_tilt < 1e-6
+
+
+def test_pitch_only_rmse_is_the_error_of_the_untilted_truth():
+    """The floor of a pitch-blind method: the truth reconstructed exactly but without the pitch
+    (what the tilted-reconstruction test builds) has exactly that offset-removed error."""
+    t, xx, yy = _truth()
+    tilt = np.tan(np.radians(5.0)) * (yy - 40) * PIXEL_MM
+    d0 = t["depth"] - t["depth"][40, 30]
+    r = capture_errors(t, t["gradient"], (d0 + tilt).astype(np.float32), (30, 40), margin_px=3)
+    region = _erode(t["valid"], 3) & t["valid"]
+    assert abs(pitch_only_rmse(region, 5.0, PIXEL_MM) - r.dep_aligned) < 1e-3 * r.dep_aligned
+    assert pitch_only_rmse(region, -5.0, PIXEL_MM) == pitch_only_rmse(region, 5.0, PIXEL_MM)
+    assert pitch_only_rmse(region, 0.0, PIXEL_MM) == 0.0
+    # rows 0..99: sd 28.87 px; tan(5 deg) x 28.87 px x 0.05 mm/px = 0.1263 mm
+    assert abs(pitch_only_rmse(np.ones((100, 7), bool), 5.0, 0.05) - 0.1263) < 1e-3

@@ -26,6 +26,7 @@ import scipy.ndimage as ndi
 
 
 def main(argv=None) -> int:
+    from finger3d.evaluation.reconstruction import pitch_only_rmse
     from finger3d.groundtruth import truth_to_preprocessed
     from finger3d.pipeline import reconstruct
     from finger3d.synth.truth import load_truth
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
         coef, *_ = np.linalg.lstsq(a, err, rcond=None)
         pose = truth.meta["pose"]
         mm_per_px = truth.meta["mm_per_px_at_pad"] / rec.prep.scale   # real mm per preprocessed px
-        pitch_only = abs(np.tan(np.radians(pose["pitch_deg"]))) * np.std(ys) * mm_per_px
+        pitch_only = pitch_only_rmse(region, pose["pitch_deg"], mm_per_px)
         row = (np.sqrt(np.mean(err ** 2)), np.std(err), np.sqrt(np.mean((err - a @ coef) ** 2)),
                pitch_only)
         per_pose["front" if view == "front" else "side"].append(row)

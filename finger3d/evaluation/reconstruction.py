@@ -68,6 +68,8 @@ class CaptureErrors:
     dep_full: float = float("nan")   # depth RMSE over the whole region (no margin removed)
     dep_aligned: float = float("nan")  # depth RMSE after removing the best constant offset
     dep_tilt: float = float("nan")   # depth RMSE after removing the best plane (offset + tilt)
+    dep_pitch_only: float = float("nan")  # what the capture's pitch alone costs a pitch-blind
+                                          # method (``pitch_only_rmse``; same for every method)
     pixels: int = 0
     seconds: float = float("nan")    # method time (network / baseline + integration)
 
@@ -110,6 +112,18 @@ def tilt_aligned_rmse(diff: np.ndarray, region: np.ndarray) -> float:
     d = diff[ys, xs].astype(np.float64)
     coef, *_ = np.linalg.lstsq(a, d, rcond=None)
     return float(np.sqrt(np.mean((d - a @ coef) ** 2)))
+
+
+def pitch_only_rmse(region: np.ndarray, pitch_deg: float, mm_per_px: float) -> float:
+    """Depth RMSE (mm, best offset removed) that a pitch of ``pitch_deg`` alone causes a method
+    exact in every other way that reconstructs the finger as if it lay flat: tan(pitch) times
+    the spread of the rows of ``region`` (the preprocessed frame runs along the finger), with
+    ``mm_per_px`` the capture's real mm per preprocessed px. A few degrees of pitch change the
+    ridge period by < 0.5%, so a ridge-texture method is such a method."""
+    ys = np.nonzero(region)[0]
+    if ys.size < 2:
+        return float("nan")
+    return float(abs(np.tan(np.radians(pitch_deg))) * np.std(ys) * mm_per_px)
 
 
 def capture_errors(truth: dict[str, np.ndarray], gradient: np.ndarray, depth: np.ndarray,
@@ -280,6 +294,12 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
                 log(f"{r['image']}: preprocessing failed ({type(exc).__name__}: {exc}); skipped")
             continue
         t = truth_to_preprocessed(truth, prep)
+        meta = getattr(truth, "meta", None) or {}
+        pitch_only = float("nan")
+        if "pose" in meta and "mm_per_px_at_pad" in meta:
+            pitch_only = pitch_only_rmse(_erode(t["valid"], margin_px) & t["valid"],
+                                         meta["pose"]["pitch_deg"],
+                                         meta["mm_per_px_at_pad"] / prep.scale)
         for m in methods:
             t0 = time.perf_counter()
             g, ori, per = m.run(prep, t)
@@ -289,6 +309,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
             e = capture_errors(t, g, integ.depth, tuple(integ.start_xy), ori, per,
                                margin_px=margin_px, name=r["image"], view=r["view"], method=m.name)
             e.seconds = sec
+            e.dep_pitch_only = pitch_only
             results.append(e)
     return results
 
@@ -310,7 +331,8 @@ def summarise(results: list[CaptureErrors]) -> dict[tuple[str, str], dict[str, f
                 continue
             d = {k: float(np.nanmean([getattr(r, k) for r in sel]))
                  if np.isfinite([getattr(r, k) for r in sel]).any() else float("nan")
-                 for k in KEYS_AVG + KEYS_W + ("dep_full", "dep_aligned", "dep_tilt", "seconds")}
+                 for k in KEYS_AVG + KEYS_W + ("dep_full", "dep_aligned", "dep_tilt",
+                                               "dep_pitch_only", "seconds")}
             d["n"] = len(sel)
             out[(m, pose)] = d
     return out
@@ -358,6 +380,13 @@ def format_table(results: list[CaptureErrors], title: str = "") -> str:
             tg.append(f"{pose} {_f(v, 3)} mm (target <= {lim}: "
                       f"{'met' if np.isfinite(v) and v <= lim else 'MISSED'})")
         lines.append("Targets (issue 4, ours): " + "; ".join(tg))
+        floor = [s.get(("ours", pose), {}).get("dep_pitch_only", float("nan")) for pose in TARGETS]
+        if np.isfinite(floor).any():
+            lines.append(f"The captures' pitch alone costs a method that cannot see it "
+                         f"{_f(floor[0], 3)} mm front, {_f(floor[1], 3)} mm side (best offset "
+                         "removed; mean over captures; ours with the offset removed: "
+                         f"{_f(s.get(('ours', 'front'), {}).get('dep_aligned', float('nan')), 3)} / "
+                         f"{_f(s.get(('ours', 'side'), {}).get('dep_aligned', float('nan')), 3)} mm)")
     return "\n".join(lines)
 
 
