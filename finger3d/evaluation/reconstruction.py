@@ -11,7 +11,9 @@ region", 3 px):
 - weighted errors: the same with the weight w = exp(-||g*|| / sigma) of eq. 5 (sigma in the
   dimensionless slope unit the network is trained in, ``DEFAULT_SIGMA``);
 - depth protocol (paper): the reconstruction is 0 at its integration start point, so the true
-  depth is shifted to be 0 at that same pixel before the difference.
+  depth is shifted to be 0 at that same pixel before the difference;
+- beside them, per capture, the error that its pitch alone causes a method that cannot see the
+  pitch (``pitch_only_rmse``): the floor of a ridge-texture method on a set with pitch jitter.
 
 ``evaluate_folder`` runs methods over a synth folder (``manifest.csv``): the trained network(s)
 (same preprocessing, network call and integration as ``finger3d.reconstruct``), the
