@@ -20,6 +20,7 @@ COMMANDS = {
     "bench": "bench",
     "synth": "synth",
     "train": "train",
+    "train-refiner": "train_refiner",
     "eval-recon": "eval_recon",
     "eval-match": "eval_match",
     "report": "report",

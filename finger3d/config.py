@@ -75,6 +75,8 @@ class NetworkConfig:
     threads: int = 1                             # torch threads; on a busy 2-core machine 2
                                                  # threads ran 8x slower than 1 (OMP spin-wait)
     variant: Literal["ours", "plain", "parallel"] = "ours"
+    refine: bool = True                          # apply the whole-finger refiner stored with
+                                                 # the weights, if any (network.refine)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     methods = default_methods(str(args.weights) if args.weights else None, variants,
                               baselines=not args.no_baselines)
     if args.no_ours:
-        methods = [m for m in methods if m.name != "ours"]
+        methods = [m for m in methods if not m.name.startswith("ours")]
     import dataclasses
 
     from ..config import IntegrationConfig
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         write_csv(results, args.csv)
     for extra in args.include:
         results += read_csv(extra)
-    order = ["ours", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
+    order = ["ours", "ours-without-refiner", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
     results.sort(key=lambda r: order.index(r.method) if r.method in order else len(order))
     title = (f"Reconstruction errors on {args.data} ({args.integration} integration, resolution "
              f"divisor {icfg.resolution_divisor}, "

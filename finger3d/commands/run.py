@@ -30,6 +30,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", type=Path, default=None,
                         help="network weights file (default: assets/weights/gradnet.pt)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for the network")
+    parser.add_argument("--no-refine", action="store_true",
+                        help="the network's slopes alone, without the whole-finger refiner stored "
+                             "with the weights")
     parser.add_argument("--max-megapixels", type=float, default=None,
                         help="refuse input images above this size (default 50 MP)")
     parser.add_argument("--roll", type=float, default=None, metavar="DEG",
@@ -53,6 +56,8 @@ def config_from_args(args: argparse.Namespace) -> PipelineConfig:
         if args.threads < 1:
             raise ConfigError(f"--threads must be >= 1, got {args.threads}")
         net["threads"] = args.threads
+    if getattr(args, "no_refine", False):
+        net["refine"] = False
     if net:
         cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, **net))
     if args.max_megapixels is not None:

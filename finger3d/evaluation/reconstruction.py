@@ -219,6 +219,7 @@ class Method:
     kind: str                       # "network" | "ellipse" | "texture" | "truth"
     weights: str | None = None      # for "network"
     threads: int = 1                # torch threads for "network"
+    refine: bool = True             # "network": apply the refiner stored with the weights
     _estimator: Any = field(default=None, repr=False)
 
     def run(self, prep: Any, truth: dict[str, np.ndarray]
@@ -228,7 +229,8 @@ class Method:
                 from ..network.infer import GradientEstimator
 
                 # one thread: on a shared, oversubscribed CPU two torch threads ran ~10x slower
-                self._estimator = GradientEstimator(self.weights, threads=self.threads)
+                self._estimator = GradientEstimator(self.weights, threads=self.threads,
+                                                    refine=self.refine)
             out = self._estimator.predict(prep.image, prep.mask)
             return out.gradient, out.orientation, out.period
         if self.kind == "ellipse":
@@ -245,8 +247,13 @@ class Method:
 
 def default_methods(weights: str | None = None, variants: dict[str, str] | None = None,
                     baselines: bool = True) -> list[Method]:
-    """The shipped network ("ours"), optional extra weights, and the baselines."""
+    """The shipped network ("ours"), the same network without its refiner (when its weights
+    file has one), optional extra weights, and the baselines."""
+    from ..network.weights import load_refiner
+
     methods = [Method("ours", "network", weights)]
+    if load_refiner(weights)[0] is not None:
+        methods.append(Method("ours-without-refiner", "network", weights, refine=False))
     for name, path in (variants or {}).items():
         methods.append(Method(name, "network", path))
     if baselines:

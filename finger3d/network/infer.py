@@ -124,27 +124,39 @@ class GradientEstimator:
     >>> out.gradient.shape                   # (2, H, W), mm per preprocessed px
     """
 
-    def __init__(self, weights_path: str | Path | None = None, threads: int = 1, model=None):
+    def __init__(self, weights_path: str | Path | None = None, threads: int = 1, model=None,
+                 refine: bool = True, refiner=None):
+        """``refine``: apply the whole-finger refiner stored with the weights (if the file has
+        one; ``finger3d.network.refine``); ``model`` / ``refiner``: use these modules instead
+        of loading ``weights_path``."""
         import torch
 
-        from .weights import load_weights
+        from .weights import load_refiner, load_weights
 
         self._torch = torch
         self.threads = int(threads)
+        self.refiner, self.refiner_meta = refiner, {}
         if model is not None:
             self.model, self.meta = model.eval(), {}
         else:
             self.model, self.meta = load_weights(weights_path)
+            if refine and refiner is None:
+                self.refiner, self.refiner_meta = load_refiner(weights_path)
+        if not refine:
+            self.refiner = None
         self.variant = self.model.spec.variant
 
-    def predict_cells(self, image: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+    def predict_cells(self, image: np.ndarray, mask: np.ndarray, refine: bool = True
+                      ) -> dict[str, np.ndarray]:
         """Raw 1/8-resolution outputs as numpy: mask8 (h, w) bool, vector (2,h,w) eq.-1
-        doubled-angle vector, period (h, w) px, slope (2, h, w) dimensionless."""
+        doubled-angle vector, period (h, w) px, slope (2, h, w) dimensionless. With a refiner
+        (and ``refine``) "slope" is the refined one and "network_slope" the network's own."""
         torch = self._torch
         from .model import orientation_vector
 
-        prior = (cells_to_pixels(prior_cells(mask), np.shape(mask))
-                 if self.model.spec.prior else None)
+        use_refiner = refine and self.refiner is not None
+        prior8 = prior_cells(mask) if (self.model.spec.prior or use_refiner) else None
+        prior = cells_to_pixels(prior8, np.shape(mask)) if self.model.spec.prior else None
         x, _ = pad_to_stride(network_input(image, mask, prior))
         prev = torch.get_num_threads()
         torch.set_num_threads(self.threads)
@@ -156,6 +168,11 @@ class GradientEstimator:
                 if "orientation" in out:
                     res["vector"] = orientation_vector(out["orientation"])[0].numpy()
                     res["period"] = out["period"][0, 0].numpy()
+            if use_refiner and "vector" in res:
+                from .refine import refine_slope
+
+                res["network_slope"] = res["slope"]
+                res["slope"] = refine_slope(self.refiner, res, prior8)
         finally:
             torch.set_num_threads(prev)
         return res

@@ -2,7 +2,10 @@
 
 File format: a ``torch.save`` dict ``{"format": "finger3d-gradnet", "version": 1,
 "spec": ModelSpec.to_dict(), "state_dict": ..., "meta": {...}}``, loaded with
-``weights_only=True`` (no pickled code is executed). Every failure raises
+``weights_only=True`` (no pickled code is executed). An optional ``"refiner"`` entry
+``{"spec": RefinerSpec.to_dict(), "state_dict": ..., "meta": {...}}`` holds the whole-finger
+refiner (``finger3d.network.refine``) trained on this network's outputs: it lives in the same
+file because it fits only these weights. Every failure raises
 ``finger3d.errors.WeightsError`` naming the file.
 """
 from __future__ import annotations
@@ -23,8 +26,10 @@ def default_weights_path() -> Path:
     return DEFAULT_WEIGHTS
 
 
-def save_weights(model, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
-    """Write ``model`` (a ``GradNet``) and its spec atomically to ``path``."""
+def save_weights(model, path: str | Path, meta: dict[str, Any] | None = None,
+                 refiner=None, refiner_meta: dict[str, Any] | None = None) -> Path:
+    """Write ``model`` (a ``GradNet``) and its spec atomically to ``path``, with the
+    ``refiner`` (a ``refine.Refiner`` trained on this network's outputs) if given."""
     import os
     import tempfile
 
@@ -35,6 +40,10 @@ def save_weights(model, path: str | Path, meta: dict[str, Any] | None = None) ->
     payload = {"format": FORMAT, "version": VERSION, "spec": model.spec.to_dict(),
                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                "meta": dict(meta or {})}
+    if refiner is not None:
+        payload["refiner"] = {
+            "spec": refiner.spec.to_dict(), "meta": dict(refiner_meta or {}),
+            "state_dict": {k: v.detach().cpu() for k, v in refiner.state_dict().items()}}
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     os.close(fd)
     try:
@@ -47,17 +56,10 @@ def save_weights(model, path: str | Path, meta: dict[str, Any] | None = None) ->
     return path
 
 
-def load_weights(path: str | Path | None = None):
-    """Load a ``GradNet`` in eval mode from ``path`` (None = the shipped weights).
-
-    Returns ``(model, meta)``. Raises ``WeightsError`` (with the path) when the file is
-    missing, empty, truncated, not a torch file, of another format, or does not fit the model.
-    """
+def _read_payload(path: Path) -> dict:
+    """The checked payload dict of a weights file (``WeightsError`` naming it otherwise)."""
     import torch
 
-    from .model import GradNet, ModelSpec
-
-    path = Path(path) if path is not None else DEFAULT_WEIGHTS
     if not path.exists():
         raise WeightsError("network weights file not found (train with `finger3d train` or "
                            "restore assets/weights/gradnet.pt)", path)
@@ -77,6 +79,19 @@ def load_weights(path: str | Path | None = None):
     if int(payload.get("version", -1)) > VERSION:
         raise WeightsError(f"weights file version {payload.get('version')} is newer than this "
                            f"finger3d supports ({VERSION})", path)
+    return payload
+
+
+def load_weights(path: str | Path | None = None):
+    """Load a ``GradNet`` in eval mode from ``path`` (None = the shipped weights).
+
+    Returns ``(model, meta)``. Raises ``WeightsError`` (with the path) when the file is
+    missing, empty, truncated, not a torch file, of another format, or does not fit the model.
+    """
+    from .model import GradNet, ModelSpec
+
+    path = Path(path) if path is not None else DEFAULT_WEIGHTS
+    payload = _read_payload(path)
     try:
         spec = ModelSpec.from_dict(payload["spec"])
         model = GradNet(spec)
@@ -86,3 +101,23 @@ def load_weights(path: str | Path | None = None):
                            f"{str(exc).splitlines()[0][:200]})", path) from None
     model.eval()
     return model, dict(payload.get("meta", {}))
+
+
+def load_refiner(path: str | Path | None = None):
+    """The refiner stored with the weights in ``path`` (None = the shipped weights) in eval
+    mode, with its meta: ``(refiner, meta)``, or ``(None, {})`` when the file has none.
+    Raises ``WeightsError`` naming the file when it is unreadable or the refiner does not fit."""
+    from .refine import Refiner, RefinerSpec
+
+    path = Path(path) if path is not None else DEFAULT_WEIGHTS
+    entry = _read_payload(path).get("refiner")
+    if entry is None:
+        return None, {}
+    try:
+        refiner = Refiner(RefinerSpec(**entry["spec"]))
+        refiner.load_state_dict(entry["state_dict"], strict=True)
+    except Exception as exc:
+        raise WeightsError(f"the refiner stored with the weights does not fit "
+                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})",
+                           path) from None
+    return refiner.eval(), dict(entry.get("meta", {}))

@@ -1,0 +1,87 @@
+"""`finger3d train-refiner`: train the whole-finger refiner on a network's own outputs."""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+HELP = "train the whole-finger refiner of a trained network's slopes (stored with its weights)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..network.refine import RefinerTrainConfig
+
+    d = RefinerTrainConfig()
+    p.add_argument("--data", type=Path, required=True,
+                   help="the training folder of the network (`finger3d synth` folder, or photos "
+                        "with depth maps), prepared in its .gradnet-cache like `finger3d train`")
+    p.add_argument("--weights", type=Path, default=None,
+                   help="the network (default: the shipped assets/weights/gradnet.pt)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="run folder: gradnet.pt (the network with the refiner) and "
+                        "refiner_log.csv")
+    p.add_argument("--copies", type=int, default=4,
+                   help="network outputs per training capture, the extra ones on augmented images")
+    p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--batch", type=int, default=d.batch_size, help="whole captures per step")
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--mean-weight", type=float, default=d.mean_weight,
+                   help="weight of the finger-mean slope error in the loss")
+    p.add_argument("--width", type=int, default=d.width, help="refiner channels at 1/8")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--install", action="store_true",
+                   help="write the result over assets/weights/gradnet.pt")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from ..errors import ConfigError
+    from ..network.infer import GradientEstimator
+    from ..network.refine import RefinerTrainConfig, refiner_examples, train_refiner
+    from ..network.train import is_validation_finger, prepare_dataset
+    from ..network.weights import DEFAULT_WEIGHTS, save_weights
+
+    if args.copies < 1 or args.steps < 1 or args.batch < 1:
+        raise ConfigError("--copies, --steps and --batch must be >= 1")
+    torch.set_num_threads(args.threads)
+    cfg = RefinerTrainConfig(steps=args.steps, batch_size=args.batch, lr=args.lr,
+                             mean_weight=args.mean_weight, seed=args.seed, width=args.width)
+    weights = args.weights or DEFAULT_WEIGHTS
+    estimator = GradientEstimator(weights, threads=args.threads, refine=False)
+    if estimator.variant == "plain":
+        raise ConfigError(f"{weights}: the refiner needs the orientation and period outputs "
+                          "(variant 'ours' or 'parallel'), these weights are 'plain'")
+    t0 = time.perf_counter()
+    samples = prepare_dataset(args.data, Path(args.data) / ".gradnet-cache", progress=True)
+    inputs, targets, masks = refiner_examples(samples, estimator, args.copies, args.seed)
+    # hold out the fingers the network's own run held out (its recorded split), for the log
+    net_run = estimator.meta.get("train_config", {})
+    split = (float(net_run.get("val_fraction", 0.1)), int(net_run.get("seed", 0)))
+    held_out = np.repeat([is_validation_finger(str(s.meta.get("finger", "")), *split)
+                          for s in samples], args.copies)
+    print(f"{len(samples)} captures x {args.copies} = {len(inputs)} examples "
+          f"({int(held_out.sum())} of held-out fingers), {time.perf_counter() - t0:.0f} s")
+    refiner, rows = train_refiner(inputs, targets, masks, held_out, cfg)
+    args.out.mkdir(parents=True, exist_ok=True)
+    if rows:
+        with open(args.out / "refiner_log.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    meta = {"train_config": cfg.to_dict(), "data": str(args.data), "copies": args.copies,
+            "network": str(weights), "examples": len(inputs),
+            "wall_seconds": round(time.perf_counter() - t0, 1), "final": rows[-1] if rows else {}}
+    (args.out / "refiner_config.json").write_text(json.dumps(meta, indent=2))
+    out = save_weights(estimator.model, args.out / "gradnet.pt", meta=estimator.meta,
+                       refiner=refiner, refiner_meta=meta)
+    print(f"weights with the refiner: {out} ({meta['wall_seconds'] / 60:.1f} min)")
+    if args.install:
+        save_weights(estimator.model, DEFAULT_WEIGHTS, meta=estimator.meta, refiner=refiner,
+                     refiner_meta=meta)
+        print(f"installed into {DEFAULT_WEIGHTS}")
+    return 0
