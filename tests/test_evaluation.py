@@ -454,3 +454,17 @@ def test_report_claim_and_goal_checks():
     assert len(goals) == 4 and all(isinstance(g.met, bool) for g in goals)
     md = "\n".join(checks_markdown(claims + goals))
     assert "rotate+unwarp lowest EER" in md and "EER reduction by unwarp >= 25%" in md
+
+
+def test_a_set_recorded_before_a_later_generator_field_is_still_recognised():
+    """Sets recorded before SynthConfig.period_variation existed were made with its default."""
+    from finger3d.synth.dataset import SynthConfig
+
+    want = P.set_record(P.UNSW_LAYOUT)
+    legacy = dict(want, synth_config=want["synth_config"].replace(", period_variation=1.0", ""))
+    assert legacy != want and P._same_set(legacy, want)
+    other_layout = dict(legacy, layout=P.set_record(P.CL2C_LAYOUT)["layout"])
+    assert not P._same_set(other_layout, want)
+    flat = SynthConfig(period_variation=0.0)
+    assert not P._same_set(legacy, P.set_record(P.UNSW_LAYOUT, flat), flat)
+    assert P._same_set(P.set_record(P.UNSW_LAYOUT, flat), P.set_record(P.UNSW_LAYOUT, flat), flat)

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         write_csv(results, args.csv)
     for extra in args.include:
         results += read_csv(extra)
-    order = ["ours", "ours-without-refiner", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
+    order = ["ours", "ours-no-refiner", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
     results.sort(key=lambda r: order.index(r.method) if r.method in order else len(order))
     title = (f"Reconstruction errors on {args.data} ({args.integration} integration, resolution "
              f"divisor {icfg.resolution_divisor}, "

@@ -314,6 +314,9 @@ def _make_finger(index: int, out: str, layout: SynthLayout, config) -> tuple[lis
 
 
 SET_RECORD = "evaluation_set.json"
+#: SynthConfig fields added after sets were first recorded: a record without one was made with
+#: its default (which leaves the generator's output unchanged)
+LATER_SYNTH_FIELDS = ("period_variation",)
 
 
 def set_record(layout: SynthLayout, synth_config=None) -> dict:
@@ -327,6 +330,25 @@ def set_record(layout: SynthLayout, synth_config=None) -> dict:
 
     cfg = synth_config if synth_config is not None else ds.SynthConfig()
     return json.loads(json.dumps({"layout": dataclasses.asdict(layout), "synth_config": repr(cfg)}))
+
+
+def _same_set(old: dict, want: dict, synth_config=None) -> bool:
+    """Whether an existing record ``old`` describes the set ``want`` describes; a record from
+    before a field of ``LATER_SYNTH_FIELDS`` existed matches when the config has its default."""
+    import dataclasses
+
+    from ..synth import dataset as ds
+
+    if {k: old.get(k) for k in want} == want:
+        return True
+    cfg = synth_config if synth_config is not None else ds.SynthConfig()
+    defaults = ds.SynthConfig()
+    if any(getattr(cfg, f) != getattr(defaults, f) for f in LATER_SYNTH_FIELDS):
+        return False
+    legacy = repr(cfg)
+    for f in LATER_SYNTH_FIELDS:
+        legacy = legacy.replace(f", {f}={getattr(cfg, f)!r}", "")
+    return old.get("layout") == want["layout"] and old.get("synth_config") == legacy
 
 
 def make_synthetic_set(out: str | os.PathLike, layout: SynthLayout, n_fingers: int, runner=None,
@@ -351,7 +373,7 @@ def make_synthetic_set(out: str | os.PathLike, layout: SynthLayout, n_fingers: i
     record = {**want, "fingers": {}}
     if rec_path.exists():
         old = json.loads(rec_path.read_text())
-        if {k: old.get(k) for k in want} != want:
+        if not _same_set(old, want, synth_config):
             raise ConfigError(f"{out} holds a synthetic set made with another layout or generator config "
                               f"({SET_RECORD}); use another folder")
         record["fingers"] = old.get("fingers", {})

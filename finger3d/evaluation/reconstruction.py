@@ -249,11 +249,16 @@ def default_methods(weights: str | None = None, variants: dict[str, str] | None 
                     baselines: bool = True) -> list[Method]:
     """The shipped network ("ours"), the same network without its refiner (when its weights
     file has one), optional extra weights, and the baselines."""
+    from ..errors import WeightsError
     from ..network.weights import load_refiner
 
     methods = [Method("ours", "network", weights)]
-    if load_refiner(weights)[0] is not None:
-        methods.append(Method("ours-without-refiner", "network", weights, refine=False))
+    try:
+        has_refiner = load_refiner(weights)[0] is not None
+    except WeightsError:        # "ours" itself reports the bad file when it runs
+        has_refiner = False
+    if has_refiner:
+        methods.append(Method("ours-no-refiner", "network", weights, refine=False))
     for name, path in (variants or {}).items():
         methods.append(Method(name, "network", path))
     if baselines:
