@@ -22,6 +22,16 @@ def test_shipped_weights_load_with_a_model_card():
 
 
 @needs_weights
+def test_shipped_weights_carry_the_refiner_with_its_training_record():
+    from finger3d.network.weights import load_refiner
+
+    refiner, meta = load_refiner()
+    assert refiner is not None
+    assert meta["train_config"]["steps"] == 2400 and meta["copies"] == 4
+    assert meta["final"]["val_loss"] < meta["final"]["network_val_loss"]
+
+
+@needs_weights
 @needs_samples
 @pytest.mark.slow
 def test_shipped_model_beats_the_ellipse_prior_on_the_bundled_samples():
