@@ -44,6 +44,10 @@ class Controls:
                                               initial_value=pre.period_method,
                                               hint="Estimator of the disk's ridge period, which sets "
                                                    "the scale (x-signature: Hong et al.)")
+        self.refine = gui.add_checkbox("Whole-finger refiner", initial_value=bool(base.network.refine),
+                                       hint="Correct the network's slopes with the refiner stored "
+                                            "with its weights (learnt finger tilt; off for a rig "
+                                            "that holds the finger flat)")
         self.integration = gui.add_dropdown("Integration", INTEGRATION_METHODS,
                                             initial_value=integ.method)
         self.auto_roll = gui.add_checkbox("Estimate roll", initial_value=unw.roll_deg is None,
@@ -88,7 +92,7 @@ class Controls:
         self.threshold.on_update(threshold_moved)
         self.roll.on_update(roll_moved)
         for name in ("auto_yaw", "auto_threshold", "clahe_clip", "clahe_tile", "period", "disk",
-                     "period_method", "integration", "auto_roll", "iterations"):
+                     "period_method", "refine", "integration", "auto_roll", "iterations"):
             getattr(self, name).on_update(changed(name))
 
         @self.reset.on_click
@@ -116,6 +120,7 @@ class Controls:
         self._set(self.period, float(pre.target_ridge_period_px))
         self._set(self.disk, float(pre.central_disk_fraction))
         self._set(self.period_method, pre.period_method)
+        self._set(self.refine, bool(config.network.refine))
         self._set(self.integration, config.integration.method)
         self._set(self.auto_roll, config.unwarp.roll_deg is None)
         self._set(self.roll, float(config.unwarp.roll_deg or 0.0))
@@ -147,4 +152,5 @@ class Controls:
         integ = dataclasses.replace(b.integration, method=self.integration.value)
         unw = dataclasses.replace(b.unwarp, nonparametric_iterations=int(self.iterations.value),
                                   roll_deg=None if self.auto_roll.value else float(self.roll.value))
-        return dataclasses.replace(b, preprocess=pre, integration=integ, unwarp=unw)
+        net = dataclasses.replace(b.network, refine=bool(self.refine.value))
+        return dataclasses.replace(b, preprocess=pre, network=net, integration=integ, unwarp=unw)

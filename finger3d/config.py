@@ -84,7 +84,10 @@ class IntegrationConfig:
     """Paper section 3.3: depth from gradient."""
 
     method: Literal["two_path", "least_squares"] = "least_squares"
-    start: Literal["min_gradient", "centroid"] = "min_gradient"
+    start: Literal["min_gradient", "centroid", "centre_line"] = "centre_line"
+                                                 # depth 0 and unwarp start point: the minimum
+                                                 # smoothed |g| (paper), that minimum on the row
+                                                 # of the finger's centroid, or the centroid
     rtol: float = 1e-3                           # least squares: CG relative residual
                                                  # (solver error ~0.0002 mm RMS at 1e-3)
     maxiter: int = 200                           # least squares: CG iteration cap

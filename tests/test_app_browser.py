@@ -164,7 +164,7 @@ def test_page_loads_with_controls(page, app_server):
     _close_notifications(page)
     page.screenshot(path=str(ARTIFACTS / "app-loaded.png"))
     for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Target period (px)",
-                  "Central disk frac.", "Period estimator", "Integration", "Non-param. iters", "Mesh colour"):
+                  "Central disk frac.", "Period estimator", "Whole-finger refiner", "Integration", "Non-param. iters", "Mesh colour"):
         assert page.get_by_text(label, exact=True).count() >= 1, label
     assert page.locator("[role=slider]").count() >= 6
     for name in ("Load sample", "Upload photo", "Reset parameters", "Mesh (PLY)", "Mesh (GLB)",
@@ -197,6 +197,38 @@ def test_yaw_slider_changes_unwarps(page, app_server):
     _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-after.png")
     for m, old in before.items():
         assert _differ(old, _panel_pixels(page, f"unwarp-{m}")) > 2.0, m
+
+
+def test_refiner_checkbox_reruns_the_network_without_it(page, app_server):
+    """Unticking "Whole-finger refiner" re-runs from the network stage without the refiner
+    (the shipped weights carry one): another depth, same preprocessing; ticking it restores."""
+    session = _session_of(app_server, 0)
+    _wait_done(page)
+    before = session.result
+    assert before.config.network.refine is True
+    row = page.locator("div").filter(has=page.get_by_text("Whole-finger refiner", exact=True)) \
+        .filter(has=page.locator("input[type=checkbox]")).last
+    box = row.locator("input[type=checkbox]").first
+    assert box.is_checked()
+    status = _status(page)
+    box.click()
+    _wait_done(page, previous=status)
+    t0 = time.time()
+    while session.result.config.network.refine and time.time() - t0 < RUN_TIMEOUT_S:
+        page.wait_for_timeout(250)
+    _wait_done(page)
+    after = session.result
+    assert after.config.network.refine is False and "preprocess" in after.rec.reused
+    change = np.abs(after.rec.depth - before.rec.depth)
+    assert np.nanmax(change) > 0.02, np.nanmax(change)    # mm: the refiner moves the shape
+    status = _status(page)
+    box.click()
+    _wait_done(page, previous=status)
+    t0 = time.time()
+    while not session.result.config.network.refine and time.time() - t0 < RUN_TIMEOUT_S:
+        page.wait_for_timeout(250)
+    _wait_done(page)
+    np.testing.assert_allclose(session.result.rec.depth, before.rec.depth, atol=1e-6)
 
 
 def test_upload_replaces_mesh(page, app_server):

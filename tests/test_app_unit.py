@@ -109,13 +109,14 @@ def test_controls_build_the_config_and_fire_once():
         c.integration.value = "two_path"
         c.iterations.value = 50
         c.period_method.value = "fourier"
+        c.refine.value = False
         cfg = c.config()
         assert cfg.preprocess.yaw_deg == 12.0 and cfg.preprocess.clahe_clip_limit == 3.5
         assert cfg.integration.method == "two_path" and cfg.unwarp.nonparametric_iterations == 50
         assert cfg.preprocess.segmentation_threshold is None
-        assert cfg.preprocess.period_method == "fourier"
+        assert cfg.preprocess.period_method == "fourier" and cfg.network.refine is False
         c.load(PipelineConfig())               # showing a config fires nothing
-        assert calls == ["yaw", "clahe_clip", "integration", "iterations", "period_method"]
+        assert calls == ["yaw", "clahe_clip", "integration", "iterations", "period_method", "refine"]
         assert c.config() == PipelineConfig()
         c.show_estimated_yaw(-7.4)
         assert c.yaw.value == -7.0 and c.config().preprocess.yaw_deg is None

@@ -1,4 +1,6 @@
 """Depth from gradient: paper Algorithm 2 (two_path) and the least-squares integrator."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
@@ -157,16 +159,50 @@ def test_integrate_config_uses_every_field(surf):
     from finger3d.surface.integrate import integrate_config
 
     g = surf.gradient
-    a = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=1))
+    paper = IntegrationConfig(start="min_gradient")
+    a = integrate_config(g[0], g[1], surf.mask, replace(paper, resolution_divisor=1))
     b = integrate(g[0], g[1], surf.mask, "least_squares", slope_weight=0.0)
     np.testing.assert_array_equal(a.depth, b.depth)
-    c = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=4))
+    c = integrate_config(g[0], g[1], surf.mask, replace(paper, resolution_divisor=4))
     d = integrate(g[0], g[1], surf.mask, "least_squares", resolution_divisor=4, slope_weight=0.0)
     np.testing.assert_array_equal(c.depth, d.depth)
-    w = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(resolution_divisor=1, slope_weight=0.3))
+    w = integrate_config(g[0], g[1], surf.mask, replace(paper, resolution_divisor=1, slope_weight=0.3))
     np.testing.assert_array_equal(w.depth, integrate(g[0], g[1], surf.mask, "least_squares").depth)
-    e = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(start="centroid"))
-    assert surf.mask[e.start_xy[1], e.start_xy[0]] and e.depth[e.start_xy[1], e.start_xy[0]] == 0.0
+    for rule in ("centroid", "centre_line"):
+        e = integrate_config(g[0], g[1], surf.mask, IntegrationConfig(start=rule))
+        assert surf.mask[e.start_xy[1], e.start_xy[0]] and e.depth[e.start_xy[1], e.start_xy[0]] == 0.0
+    line = integrate_config(g[0], g[1], surf.mask, IntegrationConfig())
+    assert line.start_xy == find_start_point(g[0], g[1], surf.mask, centroid_row=True)
+    # the same surface up to the constant
+    diff = (line.depth - c.depth)[surf.mask]
+    assert np.ptp(diff) < 1e-4
+
+
+def test_centre_line_start_is_halfway_along_a_finger_whose_centre_line_is_flat():
+    """Along a cylinder |g| ~ 0 on the whole centre line and the plain minimum falls wherever
+    the noise is lowest; the centre-line rule keeps the minimum across the finger (the centre
+    line) but takes the row of the finger's centroid, where a tilt error averages out."""
+    h, w, r = 400, 240, 90.0
+    yy, xx = np.mgrid[:h, :w].astype(np.float32)
+    mask = (np.abs(xx - 120) < r) & (yy >= 100) | (np.hypot(xx - 120, yy - 100) < r)
+    dy = np.minimum(yy - 100, 0)
+    root = np.sqrt(np.maximum(r ** 2 - (xx - 120) ** 2 - dy ** 2, 1.0))
+    gx = 0.05 * (xx - 120) / root
+    gy = -0.05 * dy / root + np.float32(2e-4) * np.abs(yy - 330) / h   # flattest at row 330
+    ys = np.nonzero(mask)[0]
+    x, y = find_start_point(gx, gy, mask)
+    assert abs(y - 330) <= 12                                   # the paper's rule
+    x, y = find_start_point(gx, gy, mask, centroid_row=True)
+    assert abs(x - 120) <= 2 and abs(y - ys.mean()) <= 8        # coarse row + 5 px refinement
+    # a tilt error of the whole finger: the depth RMSE re-zeroed at the start point is about
+    # the error after the best offset at the centre-line start, not at the flattest row
+    tilt = 0.01 * (yy - ys.mean())
+
+    def rezeroed(px):
+        return float(np.sqrt(np.mean((tilt[mask] - tilt[px[1], px[0]]) ** 2)))
+    best = float(np.std(tilt[mask]))
+    assert rezeroed((x, y)) < 1.05 * best
+    assert rezeroed(find_start_point(gx, gy, mask)) > 1.3 * best
 
 
 def test_start_point_is_the_apex_despite_a_spurious_zero_of_a_noisy_gradient():

@@ -8,8 +8,8 @@ from finger3d.errors import WeightsError
 from finger3d.network.infer import GradientEstimator
 from finger3d.network.model import GradNet, ModelSpec
 from finger3d.network.refine import (MIRROR_SIGN, N_INPUTS, Refiner, RefinerSpec,
-                                     RefinerTrainConfig, mirror, refiner_input, refiner_loss,
-                                     stack_padded, train_refiner)
+                                     RefinerTrainConfig, mirror, refine_slope, refiner_input,
+                                     refiner_loss, stack_padded, train_refiner)
 from finger3d.network.weights import load_refiner, load_weights, save_weights
 
 SMALL = ModelSpec(widths=(4, 8, 8), head=8)
@@ -59,6 +59,25 @@ def test_untrained_refiner_is_the_identity_inside_the_mask():
     out = Refiner()(x)[0].detach().numpy()
     np.testing.assert_array_equal(out[:, c["mask8"]], c["slope"][:, c["mask8"]])
     assert (out[:, ~c["mask8"]] == 0).all()
+
+
+def test_mirror_averaged_refinement_mirrors_with_the_capture():
+    """A trained (non-zero) refiner on the mirrored capture gives exactly the mirrored slope
+    with ``mirror_average``; a single pass does not (the network is not symmetric)."""
+    torch.manual_seed(0)
+    model = Refiner()
+    torch.nn.init.normal_(model.out.weight, std=0.1)
+    c = _cells()
+    cells, cells_m = ({k: v for k, v in d.items() if k != "prior"} for d in (c, _mirrored(c)))
+    sign = np.array([-1, 1], np.float32)[:, None, None]
+    both = refine_slope(model, cells, c["prior"])
+    both_m = refine_slope(model, cells_m, _mirrored(c)["prior"])
+    np.testing.assert_allclose(both_m, both[:, :, ::-1] * sign, atol=1e-5)
+    single = refine_slope(model, cells, c["prior"], mirror_average=False)
+    single_m = refine_slope(model, cells_m, _mirrored(c)["prior"], mirror_average=False)
+    assert np.abs(single_m - single[:, :, ::-1] * sign).max() > 1e-3
+    assert np.abs(both - single).max() > 1e-3       # the refinement itself is not the identity
+    assert (both[:, ~c["mask8"]] == 0).all()
 
 
 def test_padding_is_outside_the_finger():

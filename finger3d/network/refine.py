@@ -112,11 +112,31 @@ class Refiner(nn.Module):
         return (x[:, :2] + self.out(d0)) * inside
 
 
-def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray) -> np.ndarray:
-    """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output."""
+def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray,
+                 mirror_average: bool = True) -> np.ndarray:
+    """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output.
+
+    ``mirror_average``: the mean of the refinement of the capture and of its left-right mirror
+    (mirrored back), so that a mirrored capture gets exactly the mirrored slope (the refiner
+    was trained with mirrored copies but is not exactly symmetric); one batch of two, +~5 ms.
+    On the held-out synthetic set it lowered the depth RMSE after the best plane by 2-3%."""
     x = refiner_input(cells["mask8"], cells["slope"], cells["vector"], cells["period"], prior)
+    batch = np.stack([x, mirror_input(x)]) if mirror_average else x[None]
     with torch.inference_mode():
-        return model(torch.from_numpy(x)[None])[0].numpy()
+        out = model(torch.from_numpy(batch)).numpy()
+    if not mirror_average:
+        return out[0]
+    return 0.5 * (out[0] + mirror_slope(out[1]))
+
+
+def mirror_input(x: np.ndarray) -> np.ndarray:
+    """Left-right mirror of a (N_INPUTS, h, w) refiner input."""
+    return np.ascontiguousarray(x[:, :, ::-1] * MIRROR_SIGN[:, None, None])
+
+
+def mirror_slope(slope: np.ndarray) -> np.ndarray:
+    """Left-right mirror of a (2, h, w) slope field (gx changes sign)."""
+    return np.ascontiguousarray(slope[:, :, ::-1] * np.array([-1, 1], np.float32)[:, None, None])
 
 
 # ----------------------------------------------------------------------------- training
@@ -139,8 +159,7 @@ class RefinerTrainConfig:
 def mirror(x: np.ndarray, target: np.ndarray, mask: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Left-right mirror of one training example (input, target slope, label mask)."""
-    return (x[:, :, ::-1] * MIRROR_SIGN[:, None, None],
-            target[:, :, ::-1] * np.array([-1, 1], np.float32)[:, None, None], mask[:, ::-1])
+    return mirror_input(x), mirror_slope(target), np.ascontiguousarray(mask[:, ::-1])
 
 
 def stack_padded(items: list[np.ndarray], shape: tuple[int, int]) -> torch.Tensor:

@@ -58,7 +58,8 @@ class Integration:
 
 
 def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px: int = 3,
-                     smooth_px: float = 10.0, inner_fraction: float = 0.25) -> tuple[int, int]:
+                     smooth_px: float = 10.0, inner_fraction: float = 0.25,
+                     centroid_row: bool = False) -> tuple[int, int]:
     """Integration start point (paper: the minimum of |g| inside the mask), as (x, y) pixels.
 
     |g|^2 is first averaged inside the mask with a Gaussian of ``smooth_px`` pixels (about one
@@ -77,6 +78,15 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     front, the start fell there, 8 px from the edge, and offset the whole re-zeroed depth by
     0.0036 mm). On the nine sample views (front and 45 deg side) the true apex lies 0.66-0.95
     half-widths inside, well clear of the 0.25 default.
+    ``centroid_row``: search only the (coarse) row through the centroid of those inner pixels,
+    i.e. the point of the finger's centre line halfway along the finger (``IntegrationConfig``
+    start "centre_line", the pipeline's default). Along a finger |g| is near 0 on the whole
+    centre line, so the plain minimum lands anywhere along it (on the held-out synthetic set a
+    mean 57 px from the centroid row, sd 74 px), and the depth's zero goes with it: an error of
+    the whole finger's tilt (its pitch, which ridges barely show) then adds its full value at
+    that row to every pixel. At the centroid row a tilt error averages to zero over the finger;
+    the network's depth RMSE re-zeroed at the start point fell from 0.516 / 0.540 to 0.442 /
+    0.461 mm (front / side) with the shape unchanged (after the best offset: 0.408 / 0.416).
     Non-finite gradients are never chosen. Ties go to the first pixel in row-major order.
     """
     mask = np.asarray(mask, bool)
@@ -93,7 +103,10 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
         # then the pixel minimum within 5 px of that cell's centre
         mean, full, (fx, fy) = _smoothed_mean(mag, finite, smooth_px)
         inner = _inner_region(full, erode_px, inner_fraction, fx)
-        _, _, (c, r), _ = cv2.minMaxLoc(mean, (full if inner is None else inner).view(np.uint8))
+        search = full.astype(bool) if inner is None else inner
+        if centroid_row:
+            search = _centroid_row(search)
+        _, _, (c, r), _ = cv2.minMaxLoc(mean, search.view(np.uint8))
         c, r = min(mag.shape[1] - 1, int((c + 0.5) * fx)), min(mag.shape[0] - 1, int((r + 0.5) * fy))
         return _refine(mag, finite, c, r, 5)
     inner = _inner_region(mask.view(np.uint8), erode_px, 0.0 if smooth_px > 0 else inner_fraction)
@@ -111,6 +124,16 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     # first minimum in row-major order over the search region (one OpenCV pass)
     _, _, (c, r), _ = cv2.minMaxLoc(mag, search.view(np.uint8))
     return int(c), int(r)
+
+
+def _centroid_row(region: np.ndarray) -> np.ndarray:
+    """``region`` kept on the row of its centroid only (the nearest row that has pixels)."""
+    ys = np.nonzero(region.any(1))[0]
+    centre = np.nonzero(region)[0].mean()
+    row = int(ys[np.argmin(np.abs(ys - centre))])
+    out = np.zeros_like(region)
+    out[row] = region[row]
+    return out
 
 
 def _refine(mag: np.ndarray, search: np.ndarray, c: int, r: int, radius: int) -> tuple[int, int]:
@@ -676,7 +699,12 @@ def integrate(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, method: Method =
 def integrate_config(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, config) -> Integration:
     """:func:`integrate` with an :class:`~finger3d.config.IntegrationConfig` (method, start rule,
     CG tolerance, resolution divisor): the one call the pipeline and ``eval-recon`` share."""
-    start = _centroid_start(mask) if config.start == "centroid" else None
+    start = None
+    if config.start == "centroid":
+        start = _centroid_start(mask)
+    elif config.start == "centre_line":
+        start = find_start_point(np.where(mask, gx, 0), np.where(mask, gy, 0), mask,
+                                 centroid_row=True)
     return integrate(gx, gy, mask, method=config.method, start=start, rtol=config.rtol,
                      maxiter=config.maxiter, resolution_divisor=config.resolution_divisor,
                      slope_weight=config.slope_weight)
