@@ -55,6 +55,21 @@ def test_roll_option_sets_the_rotate_methods_roll(capsys):
     assert code == 2 and "--roll must be between -90 and 90 deg" in capsys.readouterr().err
 
 
+def test_start_and_integration_options_set_the_integration_config():
+    from finger3d.commands.run import config_from_args
+
+    args = build_parser().parse_args(["run", "x.png", "--out", "o", "--start", "min_gradient",
+                                      "--integration", "two_path"])
+    integ = config_from_args(args).integration
+    assert integ.start == "min_gradient" and integ.method == "two_path"
+    args = build_parser().parse_args(["batch", "x", "--out", "o", "--start", "centroid"])
+    assert config_from_args(args).integration.start == "centroid"
+    defaults = config_from_args(build_parser().parse_args(["run", "x.png", "--out", "o"]))
+    assert defaults.integration.start == "centre_line"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["run", "x.png", "--out", "o", "--start", "apex"])
+
+
 @pytest.fixture(scope="module")
 def run_out(tmp_path_factory, weights):
     out = tmp_path_factory.mktemp("run")

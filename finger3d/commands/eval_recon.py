@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-baselines", action="store_true",
                    help="skip the ellipse-prior, shape-from-texture and true-gradient rows")
     p.add_argument("--integration", choices=("least_squares", "two_path"), default="least_squares")
+    p.add_argument("--start", choices=("centre_line", "min_gradient", "centroid"), default=None,
+                   help="integration start point, where depth is 0 and the truth is re-zeroed "
+                        "(default: the pipeline's, centre_line; min_gradient: the paper's)")
     p.add_argument("--resolution-divisor", type=int, default=None, metavar="K",
                    help="integrate on a K-times coarser grid (default: the pipeline's, "
                         "IntegrationConfig.resolution_divisor; 1 = full resolution)")
@@ -55,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     icfg = IntegrationConfig()
     if args.resolution_divisor is not None:
         icfg = dataclasses.replace(icfg, resolution_divisor=args.resolution_divisor)
+    if args.start is not None:
+        icfg = dataclasses.replace(icfg, start=args.start)
     results = []
     if methods:
         results = evaluate_folder(args.data, methods, limit=args.limit,
@@ -68,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     order = ["ours", "ours-no-refiner", *variants, "ellipse-prior", "shape-from-texture", "true-gradient"]
     results.sort(key=lambda r: order.index(r.method) if r.method in order else len(order))
     title = (f"Reconstruction errors on {args.data} ({args.integration} integration, resolution "
-             f"divisor {icfg.resolution_divisor}, "
+             f"divisor {icfg.resolution_divisor}, start {icfg.start}, "
              f"{args.margin} px margin removed; gradient in mm per preprocessed px)")
     print(format_table(results, title))
     if args.csv:

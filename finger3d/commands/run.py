@@ -27,6 +27,10 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                              "default ellipsoidal; 'all' for every method")
     parser.add_argument("--integration", choices=("least_squares", "two_path"), default=None,
                         help="depth integration method (default: the config default)")
+    parser.add_argument("--start", choices=("centre_line", "min_gradient", "centroid"), default=None,
+                        help="integration start point, depth 0 and unwarp origin (default "
+                             "centre_line: the centre line at the finger's centroid row; "
+                             "min_gradient: the paper's minimum |g|)")
     parser.add_argument("--weights", type=Path, default=None,
                         help="network weights file (default: assets/weights/gradnet.pt)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for the network")
@@ -47,8 +51,10 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> PipelineConfig:
     """The PipelineConfig the command-line options describe (defaults elsewhere)."""
     cfg = PipelineConfig()
-    if args.integration:
-        cfg = dataclasses.replace(cfg, integration=dataclasses.replace(cfg.integration, method=args.integration))
+    integ = {k: v for k, v in (("method", args.integration), ("start", getattr(args, "start", None)))
+             if v}
+    if integ:
+        cfg = dataclasses.replace(cfg, integration=dataclasses.replace(cfg.integration, **integ))
     net = {}
     if args.weights is not None:
         net["weights"] = args.weights
