@@ -204,7 +204,7 @@ def depth_png(depth: np.ndarray) -> bytes:
     q[finite] = np.clip(np.rint((depth[finite] - offset) / scale), 1, 65535).astype(np.uint16)
     return encode_png(q, text={"depth_offset_mm": repr(offset), "depth_scale_mm": repr(scale),
                                "depth_nodata": "0", "pixel_mm": repr(PIXEL_MM),
-                               "depth_convention": "mm, + away from camera, 0 at apex"})
+                               "depth_convention": "mm, + away from camera, 0 at the integration start point"})
 
 
 def read_depth_png(path: str | Path) -> np.ndarray:

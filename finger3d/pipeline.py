@@ -139,7 +139,8 @@ class Reconstruction:
 
     @property
     def start_xy(self) -> tuple[float, float]:
-        """Integration start point (the apex), (x, y) preprocessed px."""
+        """Integration start point, (x, y) preprocessed px: depth 0 there and the unwarps'
+        origin (``IntegrationConfig.start``)."""
         return tuple(self.integration.start_xy)
 
     @property
