@@ -703,11 +703,20 @@ def integrate_config(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, config) -
     if config.start == "centroid":
         start = _centroid_start(mask)
     elif config.start == "centre_line":
-        start = find_start_point(np.where(mask, gx, 0), np.where(mask, gy, 0), mask,
-                                 centroid_row=True)
+        start = _centre_line_start(gx, gy, mask)
     return integrate(gx, gy, mask, method=config.method, start=start, rtol=config.rtol,
                      maxiter=config.maxiter, resolution_divisor=config.resolution_divisor,
                      slope_weight=config.slope_weight)
+
+
+def _centre_line_start(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray) -> tuple[int, int]:
+    """:func:`find_start_point` with ``centroid_row`` on the mask's bounding box, (x, y) px."""
+    x0, y0, w, h = cv2.boundingRect(np.asarray(mask, np.uint8))
+    box = (slice(y0, y0 + h), slice(x0, x0 + w))
+    m = np.asarray(mask, bool)[box]
+    sx, sy = find_start_point(np.where(m, gx[box], np.float32(0)), np.where(m, gy[box], np.float32(0)),
+                              m, centroid_row=True)
+    return sx + x0, sy + y0
 
 
 def _centroid_start(mask: np.ndarray) -> tuple[int, int]:
