@@ -113,13 +113,16 @@ class Refiner(nn.Module):
 
 
 def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray,
-                 mirror_average: bool = True) -> np.ndarray:
+                 mirror_average: bool = False) -> np.ndarray:
     """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output.
 
     ``mirror_average``: the mean of the refinement of the capture and of its left-right mirror
     (mirrored back), so that a mirrored capture gets exactly the mirrored slope (the refiner
-    was trained with mirrored copies but is not exactly symmetric); one batch of two, +~5 ms.
-    On the held-out synthetic set it lowered the depth RMSE after the best plane by 2-3%."""
+    was trained with mirrored copies but is not exactly symmetric); one batch of two, +15-30 ms
+    on the ds1 view. Off in the pipeline: on the held-out synthetic sets it lowered the depth
+    RMSE after the best plane by only 1-3%, and it turned two matching checks of issue 7 (the
+    8-finger side poses: rotate+unwarp 56.7 vs unwarp 56.9 mean genuine score; ds1 view 0:
+    unwarp 66 vs raw 72 median) from met to missed (17 Dec 2026, eighth session)."""
     x = refiner_input(cells["mask8"], cells["slope"], cells["vector"], cells["period"], prior)
     batch = np.stack([x, mirror_input(x)]) if mirror_average else x[None]
     with torch.inference_mode():
