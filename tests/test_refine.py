@@ -70,11 +70,11 @@ def test_mirror_averaged_refinement_mirrors_with_the_capture():
     c = _cells()
     cells, cells_m = ({k: v for k, v in d.items() if k != "prior"} for d in (c, _mirrored(c)))
     sign = np.array([-1, 1], np.float32)[:, None, None]
-    both = refine_slope(model, cells, c["prior"])
-    both_m = refine_slope(model, cells_m, _mirrored(c)["prior"])
+    both = refine_slope(model, cells, c["prior"], mirror_average=True)
+    both_m = refine_slope(model, cells_m, _mirrored(c)["prior"], mirror_average=True)
     np.testing.assert_allclose(both_m, both[:, :, ::-1] * sign, atol=1e-5)
-    single = refine_slope(model, cells, c["prior"], mirror_average=False)
-    single_m = refine_slope(model, cells_m, _mirrored(c)["prior"], mirror_average=False)
+    single = refine_slope(model, cells, c["prior"])                # the pipeline's single pass
+    single_m = refine_slope(model, cells_m, _mirrored(c)["prior"])
     assert np.abs(single_m - single[:, :, ::-1] * sign).max() > 1e-3
     assert np.abs(both - single).max() > 1e-3       # the refinement itself is not the identity
     assert (both[:, ~c["mask8"]] == 0).all()
