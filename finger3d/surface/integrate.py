@@ -85,8 +85,9 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     mean 57 px from the centroid row, sd 74 px), and the depth's zero goes with it: an error of
     the whole finger's tilt (its pitch, which ridges barely show) then adds its full value at
     that row to every pixel. At the centroid row a tilt error averages to zero over the finger;
-    the network's depth RMSE re-zeroed at the start point fell from 0.516 / 0.540 to 0.442 /
-    0.461 mm (front / side) with the shape unchanged (after the best offset: 0.408 / 0.416).
+    the network's depth RMSE re-zeroed at the start point fell from 0.516 / 0.540 to 0.445 /
+    0.461 mm (front / side) with the shape unchanged (after the best offset: 0.408 / 0.416; on
+    24 more fingers 0.418 / 0.502 -> 0.436 / 0.453, the fronts 4% worse).
     Non-finite gradients are never chosen. Ties go to the first pixel in row-major order.
     """
     mask = np.asarray(mask, bool)
