@@ -78,7 +78,8 @@ def find_start_point(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, erode_px:
     front, the start fell there, 8 px from the edge, and offset the whole re-zeroed depth by
     0.0036 mm). On the nine sample views (front and 45 deg side) the true apex lies 0.66-0.95
     half-widths inside, well clear of the 0.25 default.
-    ``centroid_row``: search only the (coarse) row through the centroid of those inner pixels,
+    ``centroid_row`` (with ``smooth_px`` and ``inner_fraction`` > 0; ignored otherwise): search
+    only the (coarse) row through the centroid of those inner pixels,
     i.e. the point of the finger's centre line halfway along the finger (``IntegrationConfig``
     start "centre_line", the pipeline's default). Along a finger |g| is near 0 on the whole
     centre line, so the plain minimum lands anywhere along it (on the held-out synthetic set a
