@@ -8,8 +8,9 @@ from finger3d.errors import WeightsError
 from finger3d.network.infer import GradientEstimator
 from finger3d.network.model import GradNet, ModelSpec
 from finger3d.network.refine import (MIRROR_SIGN, N_INPUTS, Refiner, RefinerSpec,
-                                     RefinerTrainConfig, mirror, refine_slope, refiner_input,
-                                     refiner_loss, stack_padded, train_refiner)
+                                     RefinerTrainConfig, cell_depth, mirror, refine_slope,
+                                     refiner_input, refiner_loss, stack_padded,
+                                     train_refiner)
 from finger3d.network.weights import load_refiner, load_weights, save_weights
 
 SMALL = ModelSpec(widths=(4, 8, 8), head=8)
@@ -100,6 +101,62 @@ def test_mean_term_weighs_a_whole_finger_offset():
     ln, mse_n = refiner_loss(noise, t, m, 10.0)
     assert abs(mse_o - mse_n) < 1e-6 and lo > ln
     assert refiner_loss(t, t, m, 10.0)[0] == 0
+
+
+def _dense_depth(slope, mask):
+    """Reference least squares: one equation per edge of two mask cells, dense solve."""
+    idx = -np.ones(mask.shape, int)
+    idx[mask] = np.arange(mask.sum())
+    rows, rhs = [], []
+    for dy, dx, c in ((0, 1, 0), (1, 0, 1)):
+        h, w = mask.shape
+        both = mask[:h - dy, :w - dx] & mask[dy:, dx:]
+        i, j = idx[:h - dy, :w - dx][both], idx[dy:, dx:][both]
+        g = np.zeros((len(i), mask.sum()))
+        g[np.arange(len(i)), j], g[np.arange(len(i)), i] = 1, -1
+        rows.append(g)
+        rhs.append(0.5 * (slope[c][:h - dy, :w - dx][both] + slope[c][dy:, dx:][both]))
+    phi = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    out = np.zeros(mask.shape)
+    out[mask] = phi - phi.mean()
+    return out
+
+
+def test_cell_depth_is_the_least_squares_depth_of_the_slopes():
+    c = _cells(h=30, w=18)
+    mask = c["mask8"].copy()
+    mask[12:15, 6:9] = False                      # a hole: the solve must follow the mask
+    m = torch.from_numpy(mask.astype(np.float32))[None]
+    yy, xx = np.mgrid[:30, :18].astype(np.float32)
+    plane = np.stack([np.full_like(xx, 0.2), np.full_like(xx, -0.1)])
+    d = cell_depth(torch.from_numpy(plane)[None] * m, m)[0].numpy()
+    want = 0.2 * xx - 0.1 * yy
+    want = np.where(mask, want - want[mask].mean(), 0)
+    assert np.abs(d - want).max() < 1e-3          # a constant slope integrates to a plane
+    rough = c["slope"] * mask
+    d = cell_depth(torch.from_numpy(rough)[None] * m, m)[0].numpy()
+    ref = _dense_depth(rough, mask)
+    assert np.sqrt(((d - ref)[mask] ** 2).mean()) < 0.01 * np.sqrt((ref[mask] ** 2).mean())
+    assert (d[~mask] == 0).all()
+
+
+def test_depth_term_weighs_smooth_errors_over_rough_ones():
+    """Two errors with the same cell MSE: a smooth bend integrates to a large depth error, a
+    checkerboard to almost none; only the depth term tells them apart."""
+    c = _cells()
+    m = torch.from_numpy(c["mask8"].astype(np.float32))[None]
+    t = torch.from_numpy(c["slope"])[None] * m
+    h, w = c["mask8"].shape
+    yy, xx = np.mgrid[:h, :w]
+    bend = np.stack([np.zeros((h, w)), np.where(yy < h * 0.55, 0.1, -0.1)]).astype(np.float32)
+    checker = np.stack([np.zeros((h, w)), 0.1 * (-1.0) ** (xx + yy)]).astype(np.float32)
+    smooth, rough = t + torch.from_numpy(bend) * m, t + torch.from_numpy(checker) * m
+    assert abs(refiner_loss(smooth, t, m, 0.0)[0] - refiner_loss(rough, t, m, 0.0)[0]) < 1e-6
+    ls, mse_s = refiner_loss(smooth, t, m, 0.0, 1.0)
+    lr, mse_r = refiner_loss(rough, t, m, 0.0, 1.0)
+    depth_s, depth_r = ls - mse_s, lr - mse_r     # the depth terms, cell units squared
+    assert depth_s > 0.05 and depth_r < 0.05 * depth_s
+    assert refiner_loss(t, t, m, 10.0, 1.0)[0] == 0
 
 
 def test_training_learns_a_missing_slant_of_side_views():

@@ -29,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--mean-weight", type=float, default=d.mean_weight,
                    help="weight of the finger-mean slope error in the loss")
+    p.add_argument("--depth-weight", type=float, default=d.depth_weight,
+                   help="weight of the depth error of the slopes (least squares on the cells) "
+                        "in the loss")
     p.add_argument("--width", type=int, default=d.width, help="refiner channels at 1/8")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=1)
@@ -50,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--copies, --steps and --batch must be >= 1")
     torch.set_num_threads(args.threads)
     cfg = RefinerTrainConfig(steps=args.steps, batch_size=args.batch, lr=args.lr,
-                             mean_weight=args.mean_weight, seed=args.seed, width=args.width)
+                             mean_weight=args.mean_weight,
+                             depth_weight=args.depth_weight, seed=args.seed, width=args.width)
     weights = args.weights or DEFAULT_WEIGHTS
     estimator = GradientEstimator(weights, threads=args.threads, refine=False)
     if estimator.variant == "plain":

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..units import TARGET_RIDGE_PERIOD_PX
+from ..units import PIXEL_MM, TARGET_RIDGE_PERIOD_PX
 
 N_INPUTS = 11
 #: sign of each input channel under a left-right mirror (gx, sin 2t and x change sign)
@@ -152,6 +152,7 @@ class RefinerTrainConfig:
     batch_size: int = 16               # whole captures
     lr: float = 1e-3                   # Adam, cosine-decayed to lr/10
     mean_weight: float = 10.0          # weight of the finger-mean slope error
+    depth_weight: float = 0.0          # weight of the depth error (``cell_depth``) of the slopes
     seed: int = 0
     width: int = 24
 
@@ -177,22 +178,73 @@ def stack_padded(items: list[np.ndarray], shape: tuple[int, int]) -> torch.Tenso
     return torch.from_numpy(out)
 
 
+def cell_depth(slope: torch.Tensor, mask: torch.Tensor, iterations: int = 120) -> torch.Tensor:
+    """Least-squares depth (B, h, w) of a slope field (B, 2, h, w) on the cells where ``mask``
+    (B, h, w) is 1, in slope x cell units (x 8 px x mm/px for mm), mean 0 over the mask.
+
+    Edges join 4-neighbour cells both inside the mask, each with the mean slope of its two
+    cells; the normal equations (the masked graph Laplacian, Neumann border) are solved by
+    ``iterations`` of batched conjugate gradients, differentiably (the solve is linear in the
+    slope, so the depth of a slope error is the depth error)."""
+    m = mask
+    mh, mv = m[:, :, 1:] * m[:, :, :-1], m[:, 1:, :] * m[:, :-1, :]
+
+    def adjoint(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+        pad = nn.functional.pad
+        return (pad(dx, (1, 0)) - pad(dx, (0, 1)) + pad(dy, (0, 0, 1, 0)) - pad(dy, (0, 0, 0, 1)))
+
+    def laplacian(phi: torch.Tensor) -> torch.Tensor:
+        return adjoint((phi[:, :, 1:] - phi[:, :, :-1]) * mh, (phi[:, 1:, :] - phi[:, :-1, :]) * mv)
+
+    b = adjoint(0.5 * (slope[:, 0, :, 1:] + slope[:, 0, :, :-1]) * mh,
+                0.5 * (slope[:, 1, 1:, :] + slope[:, 1, :-1, :]) * mv)
+    phi = torch.zeros_like(b)
+    r, p = b, b
+    rs = (r * r).sum((1, 2), keepdim=True)
+    for _ in range(iterations):
+        ap = laplacian(p)
+        alpha = rs / (p * ap).sum((1, 2), keepdim=True).clamp(min=1e-12)
+        phi = phi + alpha * p
+        r = r - alpha * ap
+        rs_new = (r * r).sum((1, 2), keepdim=True)
+        p = r + rs_new / rs.clamp(min=1e-12) * p
+        rs = rs_new
+    mean = (phi * m).sum((1, 2), keepdim=True) / m.sum((1, 2), keepdim=True).clamp(min=1)
+    return (phi - mean) * m
+
+
 def refiner_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-                 mean_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(total, cell MSE): masked slope MSE + mean_weight x |weighted finger-mean error|^2."""
+                 mean_weight: float, depth_weight: float = 0.0
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(total, cell MSE): masked slope MSE + mean_weight x |weighted finger-mean error|^2
+    + depth_weight x the masked mean square of the depth of the slope error (``cell_depth``,
+    offset removed: the depth RMSE the metric sees, in cell units)."""
     err = (pred - target) * mask[:, None]
     mse = (err ** 2).sum() / mask.sum().clamp(min=1)
     w = torch.exp(-torch.sqrt((target ** 2).sum(1))) * mask
     mean_err = (err * w[:, None]).sum((2, 3)) / w.sum((1, 2))[:, None].clamp(min=1)
-    return mse + mean_weight * (mean_err ** 2).sum(1).mean(), mse
+    total = mse + mean_weight * (mean_err ** 2).sum(1).mean()
+    if depth_weight:
+        total = total + depth_weight * (cell_depth(err, mask) ** 2).sum() / mask.sum().clamp(min=1)
+    return total, mse
+
+
+def held_out_depth_mm(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> float:
+    """Mean over captures of the RMS depth (mm, offset removed) of the slope error on the
+    cells: the depth error after integration, as the refiner's held-out score."""
+    from .infer import STRIDE
+
+    depth = cell_depth((pred - target) * mask[:, None], mask)
+    rms = torch.sqrt((depth ** 2).sum((1, 2)) / mask.sum((1, 2)).clamp(min=1))
+    return float(rms.mean()) * STRIDE * PIXEL_MM
 
 
 def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: list[np.ndarray],
                   held_out: np.ndarray, cfg: RefinerTrainConfig = RefinerTrainConfig(),
                   log: Callable[[str], None] = print) -> tuple[Refiner, list[dict[str, float]]]:
     """Train on the examples not ``held_out`` (bool per example); every 200 steps (and at the
-    end) log the held-out loss beside the network's own (the identity). Returns the model in
-    eval mode and the log rows."""
+    end) log the held-out loss, cell MSE and depth error (``held_out_depth_mm``) beside the
+    network's own (the identity). Returns the model in eval mode and the log rows."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     h = max(a.shape[1] for a in inputs)
@@ -206,9 +258,11 @@ def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: li
     val = None
     if len(val_idx):
         val = tuple(stack_padded([a[i] for i in val_idx], shape) for a in (inputs, targets, masks))
+        network_slope = val[0][:, :2] * (val[0][:, -1:] > 0)
         with torch.no_grad():
-            identity = refiner_loss(val[0][:, :2] * (val[0][:, -1:] > 0), val[1], val[2],
-                                    cfg.mean_weight)
+            identity = refiner_loss(network_slope, val[1], val[2], cfg.mean_weight,
+                                    cfg.depth_weight)
+            identity_depth = held_out_depth_mm(network_slope, val[1], val[2])
     rows: list[dict[str, float]] = []
     t0 = time.perf_counter()
     for step in range(cfg.steps):
@@ -219,20 +273,24 @@ def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: li
         x, t, m = (stack_padded([np.ascontiguousarray(p[k]) for p in picked], shape)
                    for k in range(3))
         model.train()
-        loss, _ = refiner_loss(model(x), t, m, cfg.mean_weight)
+        loss, _ = refiner_loss(model(x), t, m, cfg.mean_weight, cfg.depth_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()
         if val is not None and (step % 200 == 0 or step == cfg.steps - 1):
             model.eval()
             with torch.no_grad():
-                lv, mse = refiner_loss(model(val[0]), val[1], val[2], cfg.mean_weight)
+                pred = model(val[0])
+                lv, mse = refiner_loss(pred, val[1], val[2], cfg.mean_weight, cfg.depth_weight)
+                depth = held_out_depth_mm(pred, val[1], val[2])
             rows.append({"step": step + 1, "train_loss": float(loss.detach()), "val_loss": float(lv),
                          "val_cell_mse": float(mse), "network_val_loss": float(identity[0]),
                          "network_val_cell_mse": float(identity[1]),
+                         "val_depth_mm": depth, "network_val_depth_mm": identity_depth,
                          "seconds": round(time.perf_counter() - t0, 1)})
-            log(f"step {step + 1}: held-out loss {lv.item():.4f} (cell MSE {mse.item():.4f}); "
-                f"network alone {identity[0].item():.4f} ({identity[1].item():.4f}); "
+            log(f"step {step + 1}: held-out loss {lv.item():.4f} (cell MSE {mse.item():.4f}, "
+                f"depth {depth:.3f} mm); network alone {identity[0].item():.4f} "
+                f"({identity[1].item():.4f}, {identity_depth:.3f} mm); "
                 f"{time.perf_counter() - t0:.0f} s")
     return model.eval(), rows
 
