@@ -159,7 +159,7 @@ def test_depth_term_weighs_smooth_errors_over_rough_ones():
     assert refiner_loss(t, t, m, 10.0, 1.0)[0] == 0
 
 
-def test_training_learns_a_missing_slant_of_side_views():
+def _slant_examples():
     """Targets = network slope + a slant whose sign is that of the ridge period's trend across
     the finger (least compressed on the side facing the camera): a cue of the whole finger."""
     rng = np.random.default_rng(0)
@@ -175,11 +175,28 @@ def test_training_learns_a_missing_slant_of_side_views():
         inputs.append(refiner_input(**c))
         targets.append(target * c["mask8"])
         masks.append(c["mask8"].astype(np.float32))
-    held_out = np.arange(48) >= 40
-    cfg = RefinerTrainConfig(steps=150, batch_size=8, width=8, lr=3e-3)
-    model, rows = train_refiner(inputs, targets, masks, held_out, cfg, log=lambda s: None)
+    return inputs, targets, masks, np.arange(48) >= 40
+
+
+@pytest.mark.parametrize("ema", [0.0, 0.9])
+def test_training_learns_a_missing_slant_of_side_views(ema):
+    cfg = RefinerTrainConfig(steps=150, batch_size=8, width=8, lr=3e-3, ema=ema)
+    model, rows = train_refiner(*_slant_examples(), cfg, log=lambda s: None)
     assert rows[-1]["step"] == 150
     assert rows[-1]["val_loss"] < 0.5 * rows[-1]["network_val_loss"]
+    assert rows[-1]["val_depth_mm"] < 0.7 * rows[-1]["network_val_depth_mm"]
+
+
+def test_weight_average_is_what_training_returns():
+    """With a decay of almost 1 the average stays at the start (the identity: output layer 0)
+    while the weights trained move."""
+    cfg = RefinerTrainConfig(steps=20, batch_size=8, width=8, lr=3e-3, ema=1 - 1e-9)
+    model, rows = train_refiner(*_slant_examples(), cfg, log=lambda s: None)
+    assert float(model.out.weight.detach().abs().max()) < 1e-6
+    assert abs(rows[-1]["val_loss"] - rows[-1]["network_val_loss"]) < 1e-6
+    moved, _ = train_refiner(*_slant_examples(), RefinerTrainConfig(steps=20, batch_size=8,
+                             width=8, lr=3e-3), log=lambda s: None)
+    assert float(moved.out.weight.detach().abs().max()) > 1e-3
 
 
 def test_refiner_is_stored_with_the_weights_and_used_by_the_estimator(tmp_path):

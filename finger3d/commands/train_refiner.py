@@ -32,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth-weight", type=float, default=d.depth_weight,
                    help="weight of the depth error of the slopes (least squares on the cells) "
                         "in the loss")
+    p.add_argument("--ema", type=float, default=d.ema,
+                   help="decay of a moving average of the weights, kept as the result (0: off)")
     p.add_argument("--width", type=int, default=d.width, help="refiner channels at 1/8")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=1)
@@ -54,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     cfg = RefinerTrainConfig(steps=args.steps, batch_size=args.batch, lr=args.lr,
                              mean_weight=args.mean_weight,
-                             depth_weight=args.depth_weight, seed=args.seed, width=args.width)
+                             depth_weight=args.depth_weight, ema=args.ema, seed=args.seed,
+                             width=args.width)
     weights = args.weights or DEFAULT_WEIGHTS
     estimator = GradientEstimator(weights, threads=args.threads, refine=False)
     if estimator.variant == "plain":

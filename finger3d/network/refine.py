@@ -21,6 +21,7 @@ augmentation, Adam with a cosine rate.
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import asdict, dataclass
 from typing import Any, Callable
@@ -153,6 +154,8 @@ class RefinerTrainConfig:
     lr: float = 1e-3                   # Adam, cosine-decayed to lr/10
     mean_weight: float = 10.0          # weight of the finger-mean slope error
     depth_weight: float = 0.0          # weight of the depth error (``cell_depth``) of the slopes
+    ema: float = 0.0                   # decay of an exponential moving average of the weights,
+                                       # evaluated and returned instead of the last step (0: off)
     seed: int = 0
     width: int = 24
 
@@ -255,6 +258,7 @@ def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: li
         raise ValueError("no training examples (all are held out)")
     model = Refiner(RefinerSpec(width=cfg.width))
     opt = torch.optim.Adam(model.parameters(), cfg.lr)
+    averaged = copy.deepcopy(model) if cfg.ema else model
     val = None
     if len(val_idx):
         val = tuple(stack_padded([a[i] for i in val_idx], shape) for a in (inputs, targets, masks))
@@ -277,10 +281,14 @@ def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: li
         opt.zero_grad()
         loss.backward()
         opt.step()
-        if val is not None and (step % 200 == 0 or step == cfg.steps - 1):
-            model.eval()
+        if cfg.ema:
             with torch.no_grad():
-                pred = model(val[0])
+                for avg, cur in zip(averaged.parameters(), model.parameters()):
+                    avg.mul_(cfg.ema).add_(cur, alpha=1 - cfg.ema)
+        if val is not None and (step % 200 == 0 or step == cfg.steps - 1):
+            averaged.eval()
+            with torch.no_grad():
+                pred = averaged(val[0])
                 lv, mse = refiner_loss(pred, val[1], val[2], cfg.mean_weight, cfg.depth_weight)
                 depth = held_out_depth_mm(pred, val[1], val[2])
             rows.append({"step": step + 1, "train_loss": float(loss.detach()), "val_loss": float(lv),
@@ -292,7 +300,7 @@ def train_refiner(inputs: list[np.ndarray], targets: list[np.ndarray], masks: li
                 f"depth {depth:.3f} mm); network alone {identity[0].item():.4f} "
                 f"({identity[1].item():.4f}, {identity_depth:.3f} mm); "
                 f"{time.perf_counter() - t0:.0f} s")
-    return model.eval(), rows
+    return averaged.eval(), rows
 
 
 def refiner_examples(samples: list, estimator, copies: int = 1, seed: int = 0
