@@ -8,7 +8,8 @@ from finger3d.errors import WeightsError
 from finger3d.network.infer import GradientEstimator
 from finger3d.network.model import GradNet, ModelSpec
 from finger3d.network.refine import (MIRROR_SIGN, N_INPUTS, Refiner, RefinerSpec,
-                                     RefinerTrainConfig, cell_depth, mirror, refine_slope,
+                                     RefinerTrainConfig, cell_depth, mean_gy_correction, mirror,
+                                     refine_slope,
                                      refiner_input, refiner_loss, stack_padded,
                                      train_refiner)
 from finger3d.network.weights import load_refiner, load_weights, save_weights
@@ -79,6 +80,28 @@ def test_mirror_averaged_refinement_mirrors_with_the_capture():
     assert np.abs(single_m - single[:, :, ::-1] * sign).max() > 1e-3
     assert np.abs(both - single).max() > 1e-3       # the refinement itself is not the identity
     assert (both[:, ~c["mask8"]] == 0).all()
+
+
+def test_only_the_weighted_mean_of_the_gy_correction_is_kept():
+    """gx as refined; gy = the network's + one shift, the exp(-|slope|)-weighted mean of the
+    refiner's change, so a steep rim's change counts less than the flat middle's."""
+    c = _cells()
+    inside = c["mask8"]
+    network = c["slope"] * inside
+    network[:, :, :3] = 3.0 * inside[:, :3]        # a steep left rim
+    refined = network + np.stack([0.3 * inside, np.where(np.arange(14) < 3, 1.0, 0.1)
+                                  * inside]).astype(np.float32)
+    out = mean_gy_correction(network, refined, inside)
+    np.testing.assert_array_equal(out[0], refined[0])
+    shift = (out[1] - network[1])[inside]
+    plain_mean = (refined[1] - network[1])[inside].mean()
+    assert np.ptp(shift) < 1e-6 and 0.1 < shift[0] < 0.1 + 0.5 * (plain_mean - 0.1)
+    assert (out[:, ~inside] == 0).all()
+    model = Refiner(RefinerSpec(width=8))
+    torch.nn.init.normal_(model.out.weight, std=0.1)
+    full = refine_slope(model, c, c["prior"], gy_field=True)
+    kept = refine_slope(model, c, c["prior"])
+    np.testing.assert_allclose(kept, mean_gy_correction(c["slope"], full, inside), atol=1e-6)
 
 
 def test_padding_is_outside_the_finger():

@@ -114,8 +114,16 @@ class Refiner(nn.Module):
 
 
 def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray,
-                 mirror_average: bool = False) -> np.ndarray:
+                 mirror_average: bool = False, gy_field: bool = False) -> np.ndarray:
     """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output.
+
+    The refiner's correction of gx (across the finger) is kept as it comes; that of gy (along
+    the finger) only as its finger mean (``mean_gy_correction``), a pitch of the whole finger,
+    unless ``gy_field``. The refiner was trained to get that mean right (its loss's mean term)
+    but its local changes of gy add shape errors: on five held-out synthetic sets of 12-24
+    fingers the mean alone lowered the depth RMSE with the best plane removed from 0.205-0.230
+    to 0.186-0.221 mm and the plain depth RMSE on all but one pose (val-s3000 side +0.006 mm),
+    test-s2000 0.445 / 0.461 -> 0.409 / 0.439 mm front / side (17 Dec 2026, ninth session).
 
     ``mirror_average``: the mean of the refinement of the capture and of its left-right mirror
     (mirrored back), so that a mirrored capture gets exactly the mirrored slope (the refiner
@@ -128,9 +136,24 @@ def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray
     batch = np.stack([x, mirror_input(x)]) if mirror_average else x[None]
     with torch.inference_mode():
         out = model(torch.from_numpy(batch)).numpy()
-    if not mirror_average:
-        return out[0]
-    return 0.5 * (out[0] + mirror_slope(out[1]))
+    refined = 0.5 * (out[0] + mirror_slope(out[1])) if mirror_average else out[0]
+    if gy_field:
+        return refined
+    return mean_gy_correction(cells["slope"], refined, cells["mask8"])
+
+
+def mean_gy_correction(network: np.ndarray, refined: np.ndarray, mask8: np.ndarray
+                       ) -> np.ndarray:
+    """``refined`` (2, h, w) with its gy replaced by the network's gy plus the finger mean of
+    the refiner's change of gy, weighted by exp(-|network slope|) like the training loss's
+    mean term (so that the steep rim does not dominate); zero outside ``mask8``."""
+    inside = np.asarray(mask8, bool)
+    out = refined.copy()
+    if inside.any():
+        weight = np.exp(-np.hypot(network[0], network[1]))[inside]
+        shift = float(((refined[1] - network[1])[inside] * weight).sum() / weight.sum())
+        out[1] = np.where(inside, network[1] + shift, 0.0)
+    return out
 
 
 def mirror_input(x: np.ndarray) -> np.ndarray:
