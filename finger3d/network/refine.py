@@ -11,7 +11,8 @@ Inputs per cell (``refiner_input``, ``N_INPUTS`` channels, zero outside the 1/8 
 predicted slope gx, gy (dimensionless); orientation direction cos 2t, sin 2t and coherence
 (eq. 1 vector); log(period / TARGET_RIDGE_PERIOD_PX); the cell's position relative to the
 finger (x, y over the half extent of the mask); the ellipse-prior slope of the silhouette
-(``infer.prior_cells``); the mask (+1 inside, -1 outside). Output: refined slope (2, h, w).
+(``infer.prior_cells``); the mask (+1 inside, -1 outside). Output: refined slope (2, h, w), of
+which ``refine_slope`` keeps gx as it comes and of gy only its finger-mean change (a pitch).
 
 Training (``train_refiner``): the network's cells of the training captures (and of copies
 with the training augmentation on the image), the true slope cells as targets; loss = cell
