@@ -99,8 +99,8 @@ def test_only_the_weighted_mean_of_the_gy_correction_is_kept():
     assert (out[:, ~inside] == 0).all()
     model = Refiner(RefinerSpec(width=8))
     torch.nn.init.normal_(model.out.weight, std=0.1)
-    full = refine_slope(model, c, c["prior"], gy_field=True)
-    kept = refine_slope(model, c, c["prior"])
+    full = refine_slope(model, c, c["prior"])
+    kept = refine_slope(model, c, c["prior"], gy_mean_only=True)
     np.testing.assert_allclose(kept, mean_gy_correction(c["slope"], full, inside), atol=1e-6)
 
 

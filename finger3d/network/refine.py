@@ -11,8 +11,7 @@ Inputs per cell (``refiner_input``, ``N_INPUTS`` channels, zero outside the 1/8 
 predicted slope gx, gy (dimensionless); orientation direction cos 2t, sin 2t and coherence
 (eq. 1 vector); log(period / TARGET_RIDGE_PERIOD_PX); the cell's position relative to the
 finger (x, y over the half extent of the mask); the ellipse-prior slope of the silhouette
-(``infer.prior_cells``); the mask (+1 inside, -1 outside). Output: refined slope (2, h, w), of
-which ``refine_slope`` keeps gx as it comes and of gy only its finger-mean change (a pitch).
+(``infer.prior_cells``); the mask (+1 inside, -1 outside). Output: refined slope (2, h, w).
 
 Training (``train_refiner``): the network's cells of the training captures (and of copies
 with the training augmentation on the image), the true slope cells as targets; loss = cell
@@ -115,16 +114,16 @@ class Refiner(nn.Module):
 
 
 def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray,
-                 mirror_average: bool = False, gy_field: bool = False) -> np.ndarray:
+                 mirror_average: bool = False, gy_mean_only: bool = False) -> np.ndarray:
     """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output.
 
-    The refiner's correction of gx (across the finger) is kept as it comes; that of gy (along
-    the finger) only as its finger mean (``mean_gy_correction``), a pitch of the whole finger,
-    unless ``gy_field``. The refiner was trained to get that mean right (its loss's mean term)
-    but its local changes of gy add shape errors: on five held-out synthetic sets of 12-24
-    fingers the mean alone lowered the depth RMSE with the best plane removed from 0.205-0.230
-    to 0.186-0.221 mm and the plain depth RMSE on all but one pose (val-s3000 side +0.006 mm),
-    test-s2000 0.445 / 0.461 -> 0.409 / 0.439 mm front / side (17 Dec 2026, ninth session).
+    ``gy_mean_only``: keep the refiner's correction of gy (along the finger) only as its finger
+    mean (``mean_gy_correction``), a pitch of the whole finger, and gx as refined. Off in the
+    pipeline: it lowered the depth RMSE on five held-out synthetic sets of 12-24 fingers
+    (test-s2000 0.445 / 0.461 -> 0.409 / 0.439 mm front / side) but raised it on the report's
+    24-finger UNSW-like set (144 captures: 0.416 / 0.495 -> 0.441 / 0.506; pooled over all six
+    sets, 360 captures, -0.003 / -0.004 mm), and in the report it moved CL-C unwarp EER 7.03 ->
+    4.30% but CL-CL rotate+unwarp 6.30 -> 8.43% (17 Dec 2026, ninth session).
 
     ``mirror_average``: the mean of the refinement of the capture and of its left-right mirror
     (mirrored back), so that a mirrored capture gets exactly the mirrored slope (the refiner
@@ -138,7 +137,7 @@ def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray
     with torch.inference_mode():
         out = model(torch.from_numpy(batch)).numpy()
     refined = 0.5 * (out[0] + mirror_slope(out[1])) if mirror_average else out[0]
-    if gy_field:
+    if not gy_mean_only:
         return refined
     return mean_gy_correction(cells["slope"], refined, cells["mask8"])
 
