@@ -284,6 +284,39 @@ def test_train_refiner_command_stores_the_refiner_with_the_network(tmp_path):
     assert log[0].startswith("step,") and len(log) == 3      # steps 1 and 3
 
 
+def test_train_refiner_command_keeps_the_seed_with_the_lowest_held_out_depth(tmp_path):
+    """`--seed 0 1 2`: one refiner per seed on the same examples, seeds.csv lists each seed's
+    held-out depth error and the kept one is the lowest; the stored refiner is that seed's."""
+    import csv
+    import json
+    import shutil
+    from pathlib import Path
+
+    from finger3d.cli import main
+
+    samples = Path(__file__).resolve().parent.parent / "assets" / "samples"
+    data = tmp_path / "data"
+    shutil.copytree(samples, data, ignore=shutil.ignore_patterns(".gradnet-cache"))
+    torch.manual_seed(0)
+    weights = save_weights(GradNet(SMALL), tmp_path / "net.pt", meta={"note": "small"})
+    out = tmp_path / "run"
+    rc = main(["train-refiner", "--data", str(data), "--weights", str(weights), "--out", str(out),
+               "--steps", "3", "--copies", "1", "--batch", "2", "--width", "8", "--lr", "0.05",
+               "--seed", "0", "1", "2"])
+    assert rc == 0
+    rows = list(csv.DictReader(open(out / "seeds.csv")))
+    assert [int(r["seed"]) for r in rows] == [0, 1, 2]
+    depths = [float(r["val_depth_mm"]) for r in rows]
+    assert len(set(depths)) > 1                      # the seeds did train differently
+    kept = [int(r["seed"]) for r in rows if r["kept"] == "1"]
+    assert kept == [int(rows[int(np.argmin(depths))]["seed"])]
+    meta = json.loads((out / "refiner_config.json").read_text())
+    assert meta["train_config"]["seed"] == kept[0] and meta["seeds_tried"] == [0, 1, 2]
+    log = list(csv.DictReader(open(out / "refiner_log.csv")))
+    assert abs(float(log[-1]["val_depth_mm"]) - min(depths)) < 1e-3
+    assert load_refiner(out / "gradnet.pt")[1]["train_config"]["seed"] == kept[0]
+
+
 def test_train_refiner_refuses_the_plain_variant(tmp_path, capsys):
     from finger3d.cli import main
 
