@@ -81,8 +81,20 @@ def _status(page) -> str:
     return page.locator("[data-role]").first.inner_text()
 
 
-def _wait_done(page, previous: str | None = None, timeout: float = RUN_TIMEOUT_S) -> str:
-    """Wait until the status line says a run finished (and differs from ``previous``).
+def _wait_new_result(page, session, old, timeout: float = RUN_TIMEOUT_S) -> str:
+    """Wait until the tab's server-side session holds a result other than ``old``, then until
+    the page says that run finished. (Comparing status texts alone is not enough: two runs that
+    take the same time to 0.1 s print the same "done in" line.)"""
+    t0 = time.time()
+    while session.result is old and time.time() - t0 < timeout:
+        page.wait_for_timeout(250)
+    assert session.result is not old, f"no new run after {timeout:.0f} s; status: {_status(page)!r}"
+    return _wait_done(page, timeout=timeout)
+
+
+def _wait_done(page, timeout: float = RUN_TIMEOUT_S) -> str:
+    """Wait until the status line says a run finished (to wait for a new run after a change,
+    use ``_wait_new_result``).
 
     The status must then stay the same for ``SETTLE_S``: a burst of slider events slower than
     the app's debounce runs twice, and the second run replaces the panels after the first one
@@ -93,7 +105,7 @@ def _wait_done(page, previous: str | None = None, timeout: float = RUN_TIMEOUT_S
         loc = page.locator('[data-role="status"]')
         if loc.count():
             text = loc.first.inner_text()
-            if "done in" in text and text != previous and page.locator(
+            if "done in" in text and page.locator(
                     '[data-panel="unwarp-rotate+unwarp"] img').count():
                 page.wait_for_timeout(SETTLE_S * 1000)
                 if page.locator('[data-role="status"]').count() and \
@@ -179,16 +191,16 @@ def test_page_loads_with_controls(page, app_server):
 
 def test_yaw_slider_changes_unwarps(page, app_server):
     before = {m: _panel_pixels(page, f"unwarp-{m}") for m in ("ellipsoidal", "rotate+unwarp")}
-    status = _status(page)
+    session = _session_of(app_server, 0)
+    old_result = session.result
     _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-before.png")
     slider = page.locator('[role=slider][aria-valuemin="-60"]')
     slider.focus()
     for _ in range(6):
         slider.press("ArrowRight")
-    _wait_done(page, previous=status)
+    _wait_new_result(page, session, old_result)
     # the presses may arrive as several bursts: wait for the run of the slider's last value
     target = float(slider.get_attribute("aria-valuenow"))
-    session = _session_of(app_server, 0)
     t0 = time.time()
     while session.result.config.preprocess.yaw_deg != target and time.time() - t0 < RUN_TIMEOUT_S:
         page.wait_for_timeout(250)
@@ -210,9 +222,8 @@ def test_refiner_checkbox_reruns_the_network_without_it(page, app_server):
         .filter(has=page.locator("input[type=checkbox]")).last
     box = row.locator("input[type=checkbox]").first
     assert box.is_checked()
-    status = _status(page)
     box.click()
-    _wait_done(page, previous=status)
+    _wait_new_result(page, session, before)
     t0 = time.time()
     while session.result.config.network.refine and time.time() - t0 < RUN_TIMEOUT_S:
         page.wait_for_timeout(250)
@@ -221,9 +232,8 @@ def test_refiner_checkbox_reruns_the_network_without_it(page, app_server):
     assert after.config.network.refine is False and "preprocess" in after.rec.reused
     change = np.abs(after.rec.depth - before.rec.depth)
     assert np.nanmax(change) > 0.02, np.nanmax(change)    # mm: the refiner moves the shape
-    status = _status(page)
     box.click()
-    _wait_done(page, previous=status)
+    _wait_new_result(page, session, after)
     t0 = time.time()
     while not session.result.config.network.refine and time.time() - t0 < RUN_TIMEOUT_S:
         page.wait_for_timeout(250)
@@ -236,10 +246,9 @@ def test_upload_replaces_mesh(page, app_server):
     session = _session_of(app_server, 0)
     old_label, old_mesh = session.source.sample.label, session.result
     shot_before = _canvas_shot(page, ARTIFACTS / "app-3d-before-upload.png")
-    status = _status(page)
     new_photo = ROOT / "assets" / "real" / "ds1" / "raw" / "2_6_1_0.png"
     page.locator("input[type=file]").set_input_files(str(new_photo))
-    _wait_done(page, previous=status)
+    _wait_new_result(page, session, old_mesh)
     assert session.source.sample.label == new_photo.name != old_label
     assert session.result is not old_mesh
     page.wait_for_timeout(1500)  # let the new mesh reach the canvas
@@ -278,11 +287,11 @@ def test_two_pages_keep_separate_state(page, browser, app_server):
         assert second is not first
         assert second.source.sample.label == app_server.initial.label  # a fresh tab starts fresh
         second_rec = second.result.rec
-        status = _status(other)
+        old_result = second.result
         field = other.get_by_text("Non-param. iters", exact=True).locator("xpath=following::input[1]")
         field.fill("60")
         field.press("Enter")
-        _wait_done(other, previous=status)
+        _wait_new_result(other, second, old_result)
         assert second.result.config.unwarp.nonparametric_iterations == 60
         # only the unwarps ran again: the preprocessing and the depth are the same objects
         assert second.result.rec.prep is second_rec.prep
