@@ -3,7 +3,7 @@ through which slope component: depth RMSE (mm, 3 px margin removed, mean over ca
 pose, as `finger3d eval-recon`) of the network alone, with the refiner, and with only gx or
 only gy refined.
 
-    python tools/global_refiner.py data-cache/test-s2000 data-cache/val-s3000 [--weights W]
+    python tools/experiments/global_refiner.py data-cache/test-s2000 data-cache/val-s3000 [--weights W]
 
 ``W`` (default: the shipped weights) must hold a refiner (`finger3d train-refiner`).
 """

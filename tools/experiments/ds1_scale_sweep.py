@@ -1,7 +1,7 @@
 """Which scale of each ds1 raw view 0 matches the device's own prints best (NBIS), against the
 scale our period estimator picks.
 
-    python tools/ds1_scale_sweep.py [--ds1 assets/real/ds1]
+    python tools/experiments/ds1_scale_sweep.py [--ds1 assets/real/ds1]
 
 For each finger: the view is preprocessed at fixed scales (``PreprocessConfig.fixed_scale``) on a
 grid around the rig's magnification (1.16 device-print px per asset px: the data notes' 0.58 on
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from finger3d.preprocess import preprocess
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--ds1", type=Path, default=Path(__file__).resolve().parent.parent / "assets" / "real" / "ds1")
+    ap.add_argument("--ds1", type=Path, default=Path(__file__).resolve().parents[2] / "assets" / "real" / "ds1")
     ap.add_argument("--lo", type=float, default=0.85, help="lowest factor of the rig's magnification")
     ap.add_argument("--hi", type=float, default=1.20, help="highest factor")
     ap.add_argument("--step", type=float, default=0.025)

@@ -2,7 +2,7 @@
 of the network's gradient is replaced by the truth (an oracle), so that each row says how much
 that part costs.
 
-    python tools/depth_error_sources.py data-cache/test-s2000 [--weights W]
+    python tools/experiments/depth_error_sources.py data-cache/test-s2000 [--weights W]
 
 Rows (depth RMSE in mm, 3 px margin removed, truth re-zeroed at the integration start point,
 mean over captures of each pose, as in `finger3d eval-recon`):

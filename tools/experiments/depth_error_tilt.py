@@ -1,7 +1,7 @@
 """Per capture of a synthetic set: how much of the network's depth error is a tilt of the whole
 finger, and how the tilt follows the capture's pitch.
 
-    python tools/depth_error_tilt.py data-cache/test-s2000
+    python tools/experiments/depth_error_tilt.py data-cache/test-s2000
 
 For each capture (pipeline with the shipped weights, truth brought into the preprocessed frame,
 3 px margin removed, truth re-zeroed at the integration start point as in the paper): the depth
