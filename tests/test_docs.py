@@ -198,3 +198,20 @@ def _help_text(command: str) -> str:
     with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
         _subparser(command).parse_args(["--help"])
     return out.getvalue()
+
+
+LINKED = (ROOT / "README.md", ROOT / "docs" / "results.md", ROOT / "docs" / "history.md",
+          ROOT / "assets" / "weights" / "MODEL_CARD.md", ROOT / "tools" / "README.md",
+          ROOT / "tools" / "experiments" / "README.md")
+
+
+@pytest.mark.parametrize("doc", LINKED, ids=[str(p.relative_to(ROOT)) for p in LINKED])
+def test_relative_links_resolve(doc):
+    """Every relative Markdown link and image of the newcomer's docs points at a file."""
+    missing = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", doc.read_text(encoding="utf-8")):
+        if re.match(r"^[a-z]+:", target) or target.startswith("#"):
+            continue
+        if not (doc.parent / target.split("#")[0]).exists():
+            missing.append(target)
+    assert not missing, f"{doc.name}: broken links {missing}"
