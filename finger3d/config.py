@@ -77,6 +77,12 @@ class NetworkConfig:
     variant: Literal["ours", "plain", "parallel"] = "ours"
     refine: bool = True                          # apply the whole-finger refiner stored with
                                                  # the weights, if any (network.refine)
+    runtime: Literal["torch", "onnxruntime"] = "onnxruntime"
+                                                 # inference engine: the same weights exported
+                                                 # to ONNX on first use (network.onnx_runtime;
+                                                 # ~1.5x faster on one core, same maps within
+                                                 # 1e-6 mm/px), or torch; torch with a warning
+                                                 # when onnxruntime is not installed
 
 
 @dataclass(frozen=True)

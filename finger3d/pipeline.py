@@ -461,7 +461,7 @@ def get_estimator(config: NetworkConfig):
         stamp = (st.st_size, st.st_mtime_ns)
     except OSError:
         stamp = None  # let the estimator raise its WeightsError naming the file
-    key = (str(path), stamp, int(config.threads), bool(config.refine))
+    key = (str(path), stamp, int(config.threads), bool(config.refine), str(config.runtime))
     with _ESTIMATORS_LOCK:
         est = _ESTIMATORS.get(key)
         if est is None:
@@ -474,7 +474,8 @@ def _make_estimator(cls, path: Path, config: NetworkConfig):
     from .errors import WeightsError
 
     try:
-        return cls(weights_path=path, threads=config.threads, refine=config.refine)
+        return cls(weights_path=path, threads=config.threads, refine=config.refine,
+                   runtime=config.runtime)
     except Finger3DError:
         raise
     except Exception as exc:  # noqa: BLE001 - torch raises assorted errors on a bad file

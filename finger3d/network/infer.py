@@ -1,11 +1,14 @@
 """Inference wrapper: ``GradientEstimator(weights_path).predict(image, mask) -> NetworkOutput``.
 
 torch is imported on the first ``GradientEstimator`` construction, never at package import.
-Inference is deterministic (eval mode, no dropout, fixed thread count).
+Inference is deterministic (eval mode, no dropout, fixed thread count). ``runtime="onnxruntime"``
+runs the same modules exported to ONNX (``finger3d.network.onnx_runtime``); torch is the
+fallback, with a warning, when onnxruntime is not installed.
 """
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,10 +128,12 @@ class GradientEstimator:
     """
 
     def __init__(self, weights_path: str | Path | None = None, threads: int = 1, model=None,
-                 refine: bool = True, refiner=None):
+                 refine: bool = True, refiner=None, runtime: str = "torch"):
         """``refine``: apply the whole-finger refiner stored with the weights (if the file has
         one; ``finger3d.network.refine``); ``model`` / ``refiner``: use these modules instead
-        of loading ``weights_path``."""
+        of loading ``weights_path``; ``runtime``: "torch" or "onnxruntime" (the modules
+        exported to ONNX on first use; torch with a warning when onnxruntime is missing).
+        ``self.runtime`` is the runtime in use."""
         import torch
 
         from .weights import load_refiner, load_weights
@@ -145,19 +150,47 @@ class GradientEstimator:
         if not refine:
             self.refiner = None
         self.variant = self.model.spec.variant
+        self.runtime = self._pick_runtime(runtime)
+        self._onnx_network = self._onnx_refiner = None
+        if self.runtime == "onnxruntime":
+            self._start_onnxruntime()
 
-    def predict_cells(self, image: np.ndarray, mask: np.ndarray, refine: bool = True
-                      ) -> dict[str, np.ndarray]:
-        """Raw 1/8-resolution outputs as numpy: mask8 (h, w) bool, vector (2,h,w) eq.-1
-        doubled-angle vector, period (h, w) px, slope (2, h, w) dimensionless. With a refiner
-        (and ``refine``) "slope" is the refined one and "network_slope" the network's own."""
-        torch = self._torch
+    def _start_onnxruntime(self) -> None:
+        """Export (or load the cached export of) the modules and open their sessions; on any
+        failure (no ``onnx`` for the exporter, an unsupported layer) warn and stay on torch."""
+        from .onnx_runtime import OnnxNetwork, OnnxRefiner
+
+        try:
+            self._onnx_network = OnnxNetwork(self.model, self.threads)
+            if self.refiner is not None:
+                self._onnx_refiner = OnnxRefiner(self.refiner, self.threads)
+        except Exception as exc:  # noqa: BLE001 - the exporter raises assorted errors
+            warnings.warn(f"cannot run the network on onnxruntime ({type(exc).__name__}: "
+                          f"{str(exc)[:200]}): it runs on torch", RuntimeWarning, stacklevel=3)
+            self._onnx_network = self._onnx_refiner = None
+            self.runtime = "torch"
+
+    @staticmethod
+    def _pick_runtime(runtime: str) -> str:
+        if runtime not in ("torch", "onnxruntime"):
+            raise ValueError(f"unknown network runtime {runtime!r} (torch or onnxruntime)")
+        if runtime == "onnxruntime":
+            from .onnx_runtime import onnxruntime_available
+
+            if not onnxruntime_available():
+                warnings.warn("onnxruntime is not installed: the network runs on torch "
+                              "(pip install onnxruntime for faster inference)", RuntimeWarning,
+                              stacklevel=3)
+                return "torch"
+        return runtime
+
+    def _forward_cells(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The network's 1/8 cells (mask8, slope, vector, period) of a padded input."""
+        if self._onnx_network is not None:
+            return self._onnx_network(x)
         from .model import orientation_vector
 
-        use_refiner = refine and self.refiner is not None
-        prior8 = prior_cells(mask) if (self.model.spec.prior or use_refiner) else None
-        prior = cells_to_pixels(prior8, np.shape(mask)) if self.model.spec.prior else None
-        x, _ = pad_to_stride(network_input(image, mask, prior))
+        torch = self._torch
         prev = torch.get_num_threads()
         torch.set_num_threads(self.threads)
         try:
@@ -168,13 +201,34 @@ class GradientEstimator:
                 if "orientation" in out:
                     res["vector"] = orientation_vector(out["orientation"])[0].numpy()
                     res["period"] = out["period"][0, 0].numpy()
-            if use_refiner and "vector" in res:
-                from .refine import refine_slope
-
-                res["network_slope"] = res["slope"]
-                res["slope"] = refine_slope(self.refiner, res, prior8)
         finally:
             torch.set_num_threads(prev)
+        return res
+
+    def predict_cells(self, image: np.ndarray, mask: np.ndarray, refine: bool = True
+                      ) -> dict[str, np.ndarray]:
+        """Raw 1/8-resolution outputs as numpy: mask8 (h, w) bool, vector (2,h,w) eq.-1
+        doubled-angle vector, period (h, w) px, slope (2, h, w) dimensionless. With a refiner
+        (and ``refine``) "slope" is the refined one and "network_slope" the network's own."""
+        torch = self._torch
+        use_refiner = refine and self.refiner is not None
+        prior8 = prior_cells(mask) if (self.model.spec.prior or use_refiner) else None
+        prior = cells_to_pixels(prior8, np.shape(mask)) if self.model.spec.prior else None
+        x, _ = pad_to_stride(network_input(image, mask, prior))
+        res = self._forward_cells(x)
+        if use_refiner and "vector" in res:
+            from .refine import refine_slope
+
+            res["network_slope"] = res["slope"]
+            if self._onnx_refiner is not None:
+                res["slope"] = refine_slope(self._onnx_refiner, res, prior8)
+            else:
+                prev = torch.get_num_threads()
+                torch.set_num_threads(self.threads)
+                try:
+                    res["slope"] = refine_slope(self.refiner, res, prior8)
+                finally:
+                    torch.set_num_threads(prev)
         return res
 
     def predict(self, image: np.ndarray, mask: np.ndarray) -> NetworkOutput:

@@ -73,6 +73,15 @@ def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1), nn.ReLU(inplace=True))
 
 
+def coarse_shape(x: torch.Tensor | np.ndarray) -> tuple[int, int]:
+    """(h, w) of the refiner's 1/64 level for a (..., h8, w8) input: three 3x3 stride-2
+    convolutions with padding 1, each giving ceil(n / 2)."""
+    h, w = (int(n) for n in x.shape[-2:])
+    for _ in range(3):
+        h, w = (h + 1) // 2, (w + 1) // 2
+    return h, w
+
+
 class Refiner(nn.Module):
     """U-shaped network on 1/8 cells with a masked mean / max pooled global vector at 1/64."""
 
@@ -93,6 +102,13 @@ class Refiner(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, N_INPUTS, h, w) -> refined slope (B, 2, h, w), zero outside the mask."""
         inside = (x[:, -1:] > 0).float()
+        return self.forward_pooled(x, nn.functional.adaptive_max_pool2d(inside, coarse_shape(x)))
+
+    def forward_pooled(self, x: torch.Tensor, m3: torch.Tensor) -> torch.Tensor:
+        """``forward`` given the 1/64 mask ``m3`` (B, 1, *coarse_shape(x)), the adaptive max
+        pool of the inside cells (the ONNX graph takes it as an input: the exporter cannot
+        size an adaptive pool from a dynamic input)."""
+        inside = (x[:, -1:] > 0).float()
 
         def up(t: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
             return nn.functional.interpolate(t, size=ref.shape[-2:], mode="bilinear",
@@ -102,7 +118,6 @@ class Refiner(nn.Module):
         f1 = self.enc1(f0)
         f2 = self.enc2(f1)
         f3 = self.enc3(f2)
-        m3 = nn.functional.adaptive_max_pool2d(inside, f3.shape[-2:])
         mean = (f3 * m3).sum((2, 3)) / m3.sum((2, 3)).clamp(min=1)
         peak = (f3 * m3 - 1e3 * (1 - m3)).amax((2, 3))
         context = torch.relu(self.global_fc(torch.cat([mean, peak], 1)))
@@ -113,8 +128,9 @@ class Refiner(nn.Module):
         return (x[:, :2] + self.out(d0)) * inside
 
 
-def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray,
-                 mirror_average: bool = False, gy_mean_only: bool = False) -> np.ndarray:
+def refine_slope(model: Refiner | Callable[[np.ndarray], np.ndarray], cells: dict[str, np.ndarray],
+                 prior: np.ndarray, mirror_average: bool = False, gy_mean_only: bool = False
+                 ) -> np.ndarray:
     """Refined (2, h, w) slope for one capture's ``GradientEstimator.predict_cells`` output.
 
     ``gy_mean_only``: keep the refiner's correction of gy (along the finger) only as its finger
@@ -134,12 +150,21 @@ def refine_slope(model: Refiner, cells: dict[str, np.ndarray], prior: np.ndarray
     unwarp 66 vs raw 72 median) from met to missed (17 Dec 2026, eighth session)."""
     x = refiner_input(cells["mask8"], cells["slope"], cells["vector"], cells["period"], prior)
     batch = np.stack([x, mirror_input(x)]) if mirror_average else x[None]
-    with torch.inference_mode():
-        out = model(torch.from_numpy(batch)).numpy()
+    out = run_refiner(model, batch)
     refined = 0.5 * (out[0] + mirror_slope(out[1])) if mirror_average else out[0]
     if not gy_mean_only:
         return refined
     return mean_gy_correction(cells["slope"], refined, cells["mask8"])
+
+
+def run_refiner(model: Refiner | Callable[[np.ndarray], np.ndarray], batch: np.ndarray
+                ) -> np.ndarray:
+    """(B, 2, h, w) refined slope of a (B, N_INPUTS, h, w) float32 batch, with a torch
+    ``Refiner`` or any numpy-to-numpy callable (``onnx_runtime.OnnxRefiner``)."""
+    if isinstance(model, nn.Module):
+        with torch.inference_mode():
+            return model(torch.from_numpy(batch)).numpy()
+    return model(batch)
 
 
 def mean_gy_correction(network: np.ndarray, refined: np.ndarray, mask8: np.ndarray
