@@ -1,0 +1,177 @@
+"""Residual (non-rigid) distortion between two aligned prints: a dense displacement field.
+
+Frame: the reference print's pixels at 500 ppi (x = column, y = row, origin top-left); one
+pixel is ``PRINT_PIXEL_MM`` = 0.0508 mm. A displacement field ``d`` is float32 (2, H, W) =
+(dx, dy) in px: the reference pixel y shows the same skin as the point ``y + d(y)`` of the
+*moving* (aligned) print; NaN outside the overlap.
+
+- :func:`displacement_field`: optical flow (scikit-image TV-L1 or iterative Lucas-Kanade) on the
+  band-passed, locally normalised prints (:func:`finger3d.evaluation.alignment.band_pass`), so
+  that the brightness and contrast of the two captures do not matter, then a masked Gaussian
+  smoothing. Optical flow on ridges resolves displacements up to about half a ridge period
+  (~5 px) beyond which a ridge can lock onto its neighbour, so the prints must be aligned first.
+- :func:`split_similarity`: the least-squares similarity part of a field and the residual.
+- :func:`heatmap_rgb`: a colour picture of a map in mm with a colour bar and its labels.
+"""
+from __future__ import annotations
+
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from ..units import PRINT_PIXEL_MM
+from .alignment import Similarity, band_pass, fit_similarity
+
+FlowMethod = Literal["tvl1", "ilk"]
+
+
+def _masked_gauss(values: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    w = mask.astype(np.float32)
+    num = cv2.GaussianBlur(np.where(mask, values, 0.0).astype(np.float32), (0, 0), sigma)
+    den = cv2.GaussianBlur(w, (0, 0), sigma)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(mask, num / den, np.nan).astype(np.float32)
+
+
+def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarray, *,
+                       method: FlowMethod = "ilk", smoothing_sigma_px: float = 3.0,
+                       attachment: float = 5.0, margin_px: int = 16) -> np.ndarray:
+    """Dense displacement (dx, dy) px from ``reference`` to ``moving`` inside ``mask``.
+
+    ``reference`` and ``moving``: same-shape grey prints, ridges of the same polarity, NaN
+    allowed outside ``mask`` (bool, the overlap). ``method``: ``"ilk"``
+    (``skimage.registration.optical_flow_ilk``, radius 7 px, 3 warps; the default: on the
+    synthetic pairs of tests/test_compare.py it recovers known warps within 0.02 mm RMS in
+    0.3-0.4 s at ~450x500) or ``"tvl1"`` (``optical_flow_tvl1``: 0.018 / 0.065 mm there in
+    0.5-1.5 s; smoother, but it under-fits a 2.5 px radial swelling). Returns float32 (2, H, W), NaN outside ``mask``; the flow is
+    computed on the bounding box of the mask plus ``margin_px``.
+    """
+    from skimage.registration import optical_flow_ilk, optical_flow_tvl1
+
+    m = np.asarray(mask, bool)
+    out = np.full((2,) + m.shape, np.nan, np.float32)
+    if not m.any():
+        return out
+    ys, xs = np.nonzero(m)
+    y0, y1 = max(0, ys.min() - margin_px), min(m.shape[0], ys.max() + 1 + margin_px)
+    x0, x1 = max(0, xs.min() - margin_px), min(m.shape[1], xs.max() + 1 + margin_px)
+    box = (slice(y0, y1), slice(x0, x1))
+    ref = band_pass(np.asarray(reference)[box], m[box])
+    mov = band_pass(np.asarray(moving)[box], m[box])
+    if method not in ("ilk", "tvl1"):
+        raise ValueError(f"unknown flow method {method!r} (ilk, tvl1)")
+    if method == "tvl1":
+        v_row, v_col = optical_flow_tvl1(ref, mov, attachment=attachment, tightness=0.3,
+                                         num_warp=3, num_iter=5, tol=1e-3)
+    else:
+        v_row, v_col = optical_flow_ilk(ref, mov, radius=7, num_warp=3)
+    if smoothing_sigma_px > 0:
+        v_row = _masked_gauss(v_row, m[box], smoothing_sigma_px)
+        v_col = _masked_gauss(v_col, m[box], smoothing_sigma_px)
+    out[0][box] = v_col
+    out[1][box] = v_row
+    out[:, ~m] = np.nan
+    return out
+
+
+def split_similarity(field: np.ndarray, mask: np.ndarray, step_px: int = 4
+                     ) -> tuple[Similarity, np.ndarray]:
+    """Split a displacement field into its least-squares similarity and the residual.
+
+    Fits ``C`` with ``y + d(y) ~ C(y)`` over the mask (every ``step_px``-th pixel) and returns
+    ``(C, r)`` where ``r = d - (C(y) - y)`` (float32 (2, H, W) px, NaN outside the mask): the
+    part of the distortion that no similarity explains.
+    """
+    m = np.asarray(mask, bool) & np.all(np.isfinite(field), axis=0)
+    if m.sum() < 3:
+        return Similarity.identity(), np.full_like(field, np.nan, dtype=np.float32)
+    yy, xx = np.mgrid[0:m.shape[0], 0:m.shape[1]].astype(np.float64)
+    sub = np.zeros_like(m)
+    sub[::step_px, ::step_px] = True
+    sel = m & sub if (m & sub).sum() >= 3 else m
+    src = np.stack([xx[sel], yy[sel]], 1)
+    dst = src + np.stack([field[0][sel], field[1][sel]], 1)
+    c = fit_similarity(src, dst)
+    lin, t = c.matrix[:, :2], c.matrix[:, 2]
+    fit_x = lin[0, 0] * xx + lin[0, 1] * yy + t[0] - xx
+    fit_y = lin[1, 0] * xx + lin[1, 1] * yy + t[1] - yy
+    res = np.stack([field[0] - fit_x, field[1] - fit_y]).astype(np.float32)
+    res[:, ~m] = np.nan
+    return c, res
+
+
+def magnitude_mm(field_px: np.ndarray) -> np.ndarray:
+    """|d| in mm (500 ppi: 0.0508 mm per px), NaN where the field is."""
+    return (np.hypot(field_px[0], field_px[1]) * PRINT_PIXEL_MM).astype(np.float32)
+
+
+def rms_and_p90(values: np.ndarray) -> tuple[float, float]:
+    """Root mean square and 90th percentile of the finite values (NaN, NaN if none)."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan")
+    return float(np.sqrt(np.mean(v ** 2))), float(np.percentile(v, 90))
+
+
+# ----------------------------------------------------------------------------- rendering
+def _nice_max(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 x 10^k at or above ``x``."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    e = 10.0 ** np.floor(np.log10(x))
+    for f in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if f * e >= x - 1e-12:
+            return float(f * e)
+    return float(10 * e)
+
+
+def heatmap_rgb(values_mm: np.ndarray, background: np.ndarray | None = None, *,
+                vmax_mm: float | None = None, title: str | None = None,
+                unit: str = "mm", colormap: int = cv2.COLORMAP_TURBO) -> np.ndarray:
+    """An (H, W + bar) RGB uint8 picture of a map: colour where finite, the ``background``
+    print (grey, [0, 1]) faded elsewhere, a colour bar from 0 (or the map's minimum when
+    negative) to ``vmax_mm`` (default: a round number above the 99th percentile) with labels,
+    and an optional ``title`` line above."""
+    v = np.asarray(values_mm, np.float32)
+    finite = np.isfinite(v)
+    lo = float(np.nanmin(v)) if finite.any() else 0.0
+    vmin = min(0.0, lo)
+    if vmin < 0:
+        vmin = -_nice_max(-vmin)
+    vmax = vmax_mm if vmax_mm is not None else _nice_max(
+        float(np.percentile(v[finite], 99)) if finite.any() else 1.0)
+    vmax = max(vmax, vmin + 1e-6)
+    h, w = v.shape
+    norm = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / (vmax - vmin), 0, 1)
+    colour = cv2.applyColorMap((norm * 255).astype(np.uint8), colormap)[..., ::-1]
+    if background is None:
+        base = np.full((h, w), 235, np.uint8)
+    else:
+        bgi = np.nan_to_num(np.asarray(background, np.float32), nan=1.0)
+        base = (150 + 105 * np.clip(bgi, 0, 1)).astype(np.uint8)
+    img = np.repeat(base[..., None], 3, axis=2)
+    img[finite] = colour[finite]
+    # colour bar on the right with five labels
+    bar_w, pad, top, label_w = 16, 8, 16, 60
+    bar_h = max(h - top - pad, 20)
+    ramp = np.linspace(1, 0, bar_h)[:, None].repeat(bar_w, 1)
+    bar = cv2.applyColorMap((ramp * 255).astype(np.uint8), colormap)[..., ::-1]
+    panel = np.full((max(h, top + bar_h + pad), bar_w + label_w + 2 * pad, 3), 255, np.uint8)
+    panel[top:top + bar_h, pad:pad + bar_w] = bar
+    cv2.putText(panel, unit, (pad, 11), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    for k in range(5):
+        frac = k / 4
+        yv = int(top + (1 - frac) * (bar_h - 1))
+        val = vmin + frac * (vmax - vmin)
+        cv2.putText(panel, f"{val:.3g}", (pad + bar_w + 4, yv + 4),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    if panel.shape[0] > h:
+        img = np.vstack([img, np.full((panel.shape[0] - h, w, 3), 255, np.uint8)])
+    out = np.hstack([img, panel])
+    if title:
+        strip = np.full((18, out.shape[1], 3), 255, np.uint8)
+        cv2.putText(strip, title, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        out = np.vstack([strip, out])
+    return np.ascontiguousarray(out)
