@@ -25,6 +25,7 @@ COMMANDS = {
     "eval-match": "eval_match",
     "report": "report",
     "app": "app",
+    "compare": "compare",
 }
 
 
