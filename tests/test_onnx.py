@@ -207,3 +207,17 @@ def test_threads_reach_the_session():
     opts = est._onnx_network.session.get_session_options()
     assert opts.intra_op_num_threads == 2 and opts.inter_op_num_threads == 1
 
+
+
+def test_bench_compares_the_runtimes_without_the_shared_data(monkeypatch, tmp_path, capsys):
+    from finger3d.commands import bench
+
+    monkeypatch.setattr(bench, "FULL_SIZE_DS1", tmp_path / "absent.png")
+    images = bench.runtime_images()
+    label, big = images[-1]
+    assert "half size x2" in label and big.shape == (1024, 1280)
+    rows = bench.time_runtimes(images[:1], PipelineConfig(), repeats=1)
+    bench.print_runtimes(rows, 1, 1)
+    assert rows[0]["used"] == {"torch": "torch", "onnxruntime": "onnxruntime"}
+    assert rows[0]["max_gradient_diff_mm_per_px"] <= GRADIENT_TOL_MM_PER_PX
+    assert "torch vs onnxruntime" in capsys.readouterr().out

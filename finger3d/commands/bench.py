@@ -1,5 +1,6 @@
 """``finger3d bench``: time per stage (median of several runs) beside the paper's Table of time
-costs, the issue's performance goals, and batch throughput with 1 and 2 Dask workers.
+costs, the issue's performance goals, the network on torch and on ONNX Runtime side by side
+(the synthetic sample and a full-size ds1 photo), and batch throughput with 1 and 2 Dask workers.
 
 Timings are wall-clock seconds on this machine, whatever else runs on it: the load average is
 printed with the table so that a busy machine can be recognised.
@@ -26,6 +27,11 @@ PAPER_NONPARAMETRIC_S = 140.0
 #: the issue's goals (s) on the 2-core machine, for a ~640x480 preprocessed image
 GOALS = {"overall": 0.4, "reconstruction+ellipsoidal": 0.025, "nonparametric": 3.0}
 GOAL_BATCH_SPEEDUP = 1.7
+#: the runtimes compared in the network table (NetworkConfig.runtime)
+RUNTIMES = ("torch", "onnxruntime")
+#: a full-size (1280x1024) ds1 photo where the shared data set is present; the repository ships
+#: half-size copies only (assets/real/ds1/raw/), used upsampled x2 when this is absent
+FULL_SIZE_DS1 = Path("/work/shared/data/ds1/raw/1/1_1_1_0.png")
 GOAL_WORKER_MB = 1500.0
 
 
@@ -45,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-images", type=int, default=8,
                         help="images per batch throughput run (default 8; 0 skips the batch part)")
     parser.add_argument("--batch-workers", default="1,2", help="worker counts to compare (default 1,2)")
+    parser.add_argument("--full-size-image", type=Path, default=None,
+                        help=f"full-size photo for the network runtime table (default "
+                             f"{FULL_SIZE_DS1} if present, else the shipped half-size copy x2)")
+    parser.add_argument("--no-runtimes", action="store_true",
+                        help="skip the torch / onnxruntime network table")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     add_config_arguments(parser)
 
@@ -90,6 +101,88 @@ def time_stages(image, config, repeats: int, nonparametric_repeats: int) -> dict
             secs.append(r.timings["unwarp:nonparametric"])
         out["nonparametric"] = statistics.median(secs)
     return out
+
+
+def runtime_images(full_size: Path | None = None) -> list[tuple[str, object]]:
+    """(label, path or float image) for the network runtime table: the bundled synthetic
+    sample and a full-size ds1 photo (``full_size``, else ``FULL_SIZE_DS1``, else the shipped
+    half-size copy upsampled x2 with bicubic interpolation, labelled so)."""
+    import cv2
+
+    from ..config import ASSETS_DIR
+    from ..io import load_image
+
+    out: list[tuple[str, object]] = []
+    synthetic = ASSETS_DIR / "samples" / "finger00000_c0_front.png"
+    if synthetic.exists():
+        out.append((f"synthetic {synthetic.name}", synthetic))
+    full = full_size or (FULL_SIZE_DS1 if FULL_SIZE_DS1.exists() else None)
+    if full is not None:
+        out.append((f"full size {full.name}", full))
+    else:
+        half = default_bench_image()
+        image, _ = load_image(half)
+        big = cv2.resize(image, (2 * image.shape[1], 2 * image.shape[0]),
+                         interpolation=cv2.INTER_CUBIC).clip(0, 1)
+        out.append((f"{half.name} half size x2 (no full-size photo)", big))
+    return out
+
+
+def time_runtimes(images: list[tuple[str, object]], config, repeats: int) -> list[dict]:
+    """Median seconds of the pipeline's "network" stage on each runtime of ``RUNTIMES`` for
+    each image (runs interleaved, after one warm-up that also exports the ONNX graph), the
+    runtime actually used (torch when onnxruntime is missing), and the agreement of the maps:
+    max |gradient difference| (mm / preprocessed px) and max circular orientation difference
+    (deg) inside the mask."""
+    import dataclasses
+
+    import numpy as np
+
+    from ..pipeline import get_estimator, reconstruct
+
+    rows = []
+    for label, image in images:
+        cfgs = {rt: dataclasses.replace(config, network=dataclasses.replace(config.network,
+                                                                             runtime=rt))
+                for rt in RUNTIMES}
+        recs = {rt: reconstruct(image, cfg) for rt, cfg in cfgs.items()}   # warm-up
+        secs: dict[str, list[float]] = {rt: [] for rt in RUNTIMES}
+        cpu: dict[str, list[float]] = {rt: [] for rt in RUNTIMES}
+        for _ in range(max(1, repeats)):
+            for rt, cfg in cfgs.items():
+                rec = reconstruct(image, cfg)
+                secs[rt].append(rec.timings["network"])
+                cpu[rt].append(rec.cpu_seconds.get("network", float("nan")))
+        a, b = (recs[rt] for rt in RUNTIMES)
+        dg = float(np.nanmax(np.abs(a.gradient - b.gradient)))
+        do = np.abs(a.orientation - b.orientation) % 180.0
+        rows.append({"image": label, "input_shape": list(a.input_shape),
+                     "preprocessed_shape": list(a.mask.shape),
+                     "used": {rt: get_estimator(cfg.network).runtime for rt, cfg in cfgs.items()},
+                     "seconds": {rt: statistics.median(v) for rt, v in secs.items()},
+                     "cpu_seconds": {rt: statistics.median(v) for rt, v in cpu.items()},
+                     "runs": secs, "max_gradient_diff_mm_per_px": dg,
+                     "max_orientation_diff_deg": float(np.nanmax(np.minimum(do, 180.0 - do)))})
+    return rows
+
+
+def print_runtimes(rows: list[dict], repeats: int, threads: int) -> None:
+    """The network runtime table: torch and onnxruntime side by side, with the paper's."""
+    print(f"\nnetwork stage per image, torch vs onnxruntime (median of {repeats} runs, "
+          f"{threads} thread(s), runs interleaved; wall s, and process CPU s)")
+    print(f"{'image':<44}{'input':>11}{'network in':>12}{'torch (s)':>11}{'ORT (s)':>9}"
+          f"{'speed-up':>10}{'CPU torch':>11}{'CPU ORT':>9}{'paper (s)':>11}"
+          f"{'max |dg| mm/px':>16}{'max dori deg':>14}")
+    for r in rows:
+        t, o = (r["seconds"][rt] for rt in RUNTIMES)
+        ct, co = (r["cpu_seconds"][rt] for rt in RUNTIMES)
+        ih, iw = r["input_shape"][:2]
+        ph, pw = r["preprocessed_shape"]
+        note = "" if r["used"]["onnxruntime"] == "onnxruntime" else "  (ORT missing: torch)"
+        print(f"{r['image']:<44}{f'{iw}x{ih}':>11}{f'{pw}x{ph}':>12}{t:>11.3f}{o:>9.3f}"
+              f"{t / o:>9.2f}x{ct:>11.3f}{co:>9.3f}{PAPER_SECONDS['gradient estimation']:>11.2f}"
+              f"{r['max_gradient_diff_mm_per_px']:>16.1e}{r['max_orientation_diff_deg']:>14.1e}"
+              f"{note}")
 
 
 def time_batch(image: Path, n_images: int, worker_counts: list[int], config, options) -> dict:
@@ -155,7 +248,8 @@ def run(args: argparse.Namespace) -> int:
     load0 = os.getloadavg()
     print(f"finger3d bench: {image_path} ({image.shape[1]}x{image.shape[0]} px), "
           f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}, cv2 threads {cv2.getNumThreads()}, "
-          f"torch threads {config.network.threads}; median of {args.repeats} runs")
+          f"network on {config.network.runtime} with {config.network.threads} thread(s); "
+          f"median of {args.repeats} runs")
     stages = time_stages(str(image_path), config, args.repeats, args.nonparametric_repeats)
     h, w = stages["preprocessed_shape"]
     print(f"preprocessed frame {w}x{h} px (goals are for ~640x480)\n")
@@ -182,6 +276,10 @@ def run(args: argparse.Namespace) -> int:
 
     result = {"image": str(image_path), "load_average_start": load0, "stages": stages,
               "paper": PAPER_SECONDS, "goals": GOALS}
+    if not args.no_runtimes:
+        runtimes = time_runtimes(runtime_images(args.full_size_image), config, args.repeats)
+        print_runtimes(runtimes, args.repeats, config.network.threads)
+        result["network_runtimes"] = runtimes
     if args.batch_images > 0:
         counts = [int(c) for c in args.batch_workers.split(",") if c.strip()]
         batch = time_batch(Path(image_path), args.batch_images, counts, config, options)
