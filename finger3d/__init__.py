@@ -13,14 +13,14 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__", "reconstruct", "Reconstruction", "PipelineConfig", "PreprocessConfig",
-    "NetworkConfig", "IntegrationConfig", "UnwarpConfig",
+    "NetworkConfig", "IntegrationConfig", "UnwarpConfig", "load_rig", "Rig",
 ]
 
-_LAZY = {"reconstruct": "pipeline", "Reconstruction": "pipeline"}
+_LAZY = {"reconstruct": "pipeline", "Reconstruction": "pipeline", "load_rig": "rig", "Rig": "rig"}
 
 
 def __getattr__(name: str):
-    """Load ``finger3d.reconstruct`` / ``Reconstruction`` from the pipeline on first use."""
+    """Load ``reconstruct`` / ``Reconstruction`` / ``load_rig`` / ``Rig`` on first use."""
     if name in _LAZY:
         import importlib
 

@@ -147,8 +147,10 @@ def limit_threads() -> None:
     _THREADS_LIMITED = True
 
 
-def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions) -> dict[str, Any]:
-    """Reconstruct and export one image; never raises (a failure is returned as a record)."""
+def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions,
+                 rig=None, view: str | None = None) -> dict[str, Any]:
+    """Reconstruct and export one image; never raises (a failure is returned as a record).
+    ``rig`` / ``view``: as for :func:`finger3d.reconstruct` (view None: from the file name)."""
     from .commands.run import process_image
 
     limit_threads()
@@ -158,7 +160,7 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
         result["status"] = "skipped"
     else:
         try:
-            process_image(item.source, item.dest, config, options)
+            process_image(item.source, item.dest, config, options, rig=rig, view=view)
             result["status"] = "ok"
         except Finger3DError as err:
             result.update(status="failed", error=error_record(str(item.source), err))
@@ -195,7 +197,8 @@ def warm_up(config: PipelineConfig, options: ExportOptions) -> None:
 # --------------------------------------------------------------------------------------------
 def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineConfig | None = None,
               options: ExportOptions = ExportOptions(), workers: int = 2, scheduler: str | None = None,
-              progress: bool = True, on_result: Callable[[dict], None] | None = None) -> BatchSummary:
+              progress: bool = True, on_result: Callable[[dict], None] | None = None,
+              rig=None, view: str | None = None) -> BatchSummary:
     """Process ``items`` with Dask; write ``errors.jsonl`` and ``batch.json`` in ``out_dir``.
 
     Workers are warmed up (weights, NBIS) before the clock of ``summary.seconds`` starts; the
@@ -203,7 +206,9 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
 
     ``workers`` local worker processes (one thread each) unless ``scheduler`` names a running
     ``distributed`` scheduler (then its workers are used). ``workers=0`` runs in this process
-    without Dask (debugging). The network runs with one torch thread per worker.
+    without Dask (debugging). The network runs with one torch thread per worker. ``rig`` (a
+    :class:`finger3d.rig.Rig`) gives each photo its view's scale (``view``, or read from each
+    file name with the rig's ``view_pattern``).
     """
     from tqdm import tqdm
 
@@ -252,10 +257,10 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
             summary.workers = 0
             t0 = time.perf_counter()
             for it in todo:
-                collect(process_item(it, config, options))
+                collect(process_item(it, config, options, rig, view))
             summary.seconds = time.perf_counter() - t0
         else:
-            _run_dask(todo, config, options, workers, scheduler, summary, collect)
+            _run_dask(todo, config, options, workers, scheduler, summary, collect, rig, view)
     finally:
         bar.close()
         write_json_atomic(out / SUMMARY_NAME, {
@@ -266,7 +271,8 @@ def run_batch(items: Iterable[BatchItem], out_dir: str | Path, config: PipelineC
 
 
 def _run_dask(todo: list[BatchItem], config: PipelineConfig, options: ExportOptions, workers: int,
-              scheduler: str | None, summary: BatchSummary, collect: Callable[[dict], None]) -> None:
+              scheduler: str | None, summary: BatchSummary, collect: Callable[[dict], None],
+              rig=None, view: str | None = None) -> None:
     from distributed import Client, LocalCluster, as_completed
 
     t0 = time.perf_counter()
@@ -292,7 +298,7 @@ def _run_dask(todo: list[BatchItem], config: PipelineConfig, options: ExportOpti
         client.run(warm_up, config, options)
         summary.startup_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
-        futures = [client.submit(process_item, it, config, options, pure=False) for it in todo]
+        futures = [client.submit(process_item, it, config, options, rig, view, pure=False) for it in todo]
         by_key = {f.key: it for f, it in zip(futures, todo)}
         for fut in as_completed(futures):
             try:

@@ -24,6 +24,7 @@ COMMANDS = {
     "eval-recon": "eval_recon",
     "eval-match": "eval_match",
     "report": "report",
+    "calibrate": "calibrate",
     "app": "app",
     "compare": "compare",
 }

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from .units import TARGET_RIDGE_PERIOD_PX
+from .units import NETWORK_RIDGE_PERIOD_PX, PERIOD_RULE_TARGET_PX
 
 ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 
@@ -36,16 +36,20 @@ class PreprocessConfig:
     # enhancement
     clahe_clip_limit: float = 2.0
     clahe_tile_size: int = 8                     # tiles per side of the CLAHE grid
-    # scale
-    target_ridge_period_px: float = TARGET_RIDGE_PERIOD_PX  # preprocessed px
+    # scale: one preprocessed px is 0.05 mm. Where the camera's sampling of the finger is
+    # known (input_ppi, a rig profile, fixed_scale) it alone sets the scale and the period is a
+    # measurement; else the period rule scales the central disk's period to the target
+    input_ppi: float | None = None               # px per inch on the finger in the photo
+    target_ridge_period_px: float = PERIOD_RULE_TARGET_PX  # preprocessed px (9.04: the mean
+                                                 # period of 500 ppi contact prints, units.py)
     central_disk_fraction: float = 0.2           # area of the period disk / area of the finger
     distal_length_widths: float = 2.0            # the "finger" for the disk: the part within this
                                                  # many finger widths of the tip (0 = whole mask)
     period_method: Literal["xsignature", "fourier", "autocorrelation"] = "xsignature"
     period_agreement: float = 1.25               # x-signature / autocorrelation further than this
                                                  # factor from the Fourier estimate: Fourier's kept
-    fixed_scale: float | None = None             # preprocessed px per input px for a rig of known
-                                                 # magnification; None = from the ridge period
+    fixed_scale: float | None = None             # preprocessed px per input px (input_ppi wins
+                                                 # when both are set); None = from the period
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
     max_ridge_period_px: float = 40.0
     analysis_period_px: float = 7.0              # the disk is analysed shrunk to about this period
@@ -67,6 +71,12 @@ class PreprocessConfig:
     max_megapixels: float = 50.0                 # input size limit
 
 
+def network_frame_preprocess() -> PreprocessConfig:
+    """The preprocessing the network is trained and scored in: the period rule at the
+    network's own 10 px period (its training frame), not the pipeline's 500 ppi target."""
+    return PreprocessConfig(target_ridge_period_px=NETWORK_RIDGE_PERIOD_PX)
+
+
 @dataclass(frozen=True)
 class NetworkConfig:
     """Paper section 3.2: the gradient-estimation network used at inference."""
@@ -83,6 +93,10 @@ class NetworkConfig:
                                                  # ~1.5x faster on one core, same maps within
                                                  # 1e-6 mm/px), or torch; torch with a warning
                                                  # when onnxruntime is not installed
+    input_period_px: float | None = NETWORK_RIDGE_PERIOD_PX  # the network sees the photo
+                                                 # resampled to this mean ridge period (its
+                                                 # training frame), its maps are resampled back;
+                                                 # None = the preprocessed frame as it is
 
 
 @dataclass(frozen=True)

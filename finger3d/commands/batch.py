@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .run import add_config_arguments, config_from_args, export_options_from_args
+from .run import add_config_arguments, config_from_args, export_options_from_args, rig_from_args
 
 HELP = "reconstruct a folder or list of photos in parallel (Dask), resumable, errors recorded"
 
@@ -33,8 +33,9 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     options = export_options_from_args(args)
     items = list_inputs(args.inputs, args.out)
+    rig, view = rig_from_args(args)
     summary = run_batch(items, args.out, config, options, workers=args.workers,
-                        scheduler=args.scheduler, progress=not args.no_progress)
+                        scheduler=args.scheduler, progress=not args.no_progress, rig=rig, view=view)
     print(f"{summary.total} images: {summary.ok} written, {summary.skipped} already done, "
           f"{summary.failed} failed; {summary.images_per_second:.2f} images/s with "
           f"{summary.workers} worker(s)", file=sys.stdout)

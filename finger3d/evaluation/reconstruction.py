@@ -278,7 +278,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
     ``integration`` when given; ``integration_method`` replaces its method)."""
     from tqdm import tqdm
 
-    from ..config import IntegrationConfig, PreprocessConfig
+    from ..config import IntegrationConfig, network_frame_preprocess
     from ..errors import InputNotFoundError
     from ..groundtruth import truth_to_preprocessed
     from ..io import read_image
@@ -302,7 +302,7 @@ def evaluate_folder(folder: str | Path, methods: list[Method], limit: int | None
         image = read_image(folder / r["image"])
         truth = load_truth_file(folder / r["truth"])
         try:
-            prep = preprocess(image, PreprocessConfig())
+            prep = preprocess(image, network_frame_preprocess())
         except Exception as exc:
             if log:
                 log(f"{r['image']}: preprocessing failed ({type(exc).__name__}: {exc}); skipped")

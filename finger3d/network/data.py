@@ -107,11 +107,11 @@ def _crop_to_stride(*maps: np.ndarray) -> list[np.ndarray]:
 
 def run_preprocess(image: np.ndarray, prep_config=None):
     """The pipeline's preprocessing of an input image (float [0,1] or uint8)."""
-    from ..config import PreprocessConfig
+    from ..config import network_frame_preprocess
     from ..io import as_float_image
     from ..preprocess import preprocess
 
-    return preprocess(as_float_image(image), prep_config or PreprocessConfig())
+    return preprocess(as_float_image(image), prep_config or network_frame_preprocess())
 
 
 def sample_from_maps(prep_image: np.ndarray, prep_mask: np.ndarray, valid: np.ndarray,

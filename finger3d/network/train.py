@@ -67,11 +67,11 @@ class TrainConfig:
 def cache_name(image: str | Path, source: str | Path) -> str:
     """File name of a prepared capture in the cache: the image's stem and a key of the label
     source's path and modification time and of the preprocessing settings (the pipeline's
-    default ``PreprocessConfig``), so a changed truth file or a changed default prepares anew."""
-    from ..config import PreprocessConfig
+    network-frame ``PreprocessConfig``), so a changed truth file or a changed default prepares anew."""
+    from ..config import network_frame_preprocess
 
     src = Path(source)
-    key = hashlib.sha1(f"{src.resolve()}|{src.stat().st_mtime_ns}|{PreprocessConfig()!r}".encode())
+    key = hashlib.sha1(f"{src.resolve()}|{src.stat().st_mtime_ns}|{network_frame_preprocess()!r}".encode())
     return f"{Path(image).stem}-{key.hexdigest()[:16]}.npz"
 
 
