@@ -271,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
               f"{GOALS['nonparametric']:>10.3f}  {'yes' if npv <= GOALS['nonparametric'] else 'NO'}")
     med = stages["median"]
     print("\nall stages (median s): " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
-    print("CPU = process CPU seconds (all threads; torch uses "
+    print("CPU = process CPU seconds (all threads; the network uses "
           f"{config.network.threads}); 'preprocessing' wall includes reading the file")
 
     result = {"image": str(image_path), "load_average_start": load0, "stages": stages,
