@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference-ppi", type=float, default=500.0, metavar="N",
                         help="resolution of REFERENCE (default 500; FVC2002 DB2: 569; the ds1 "
                              "device prints: 455)")
-    parser.add_argument("--flow", choices=("ilk", "tvl1"), default="ilk",
-                        help="optical flow of the residual field (scikit-image; default ilk)")
+    parser.add_argument("--flow", choices=("tvl1+ilk", "tvl1", "ilk"), default="tvl1+ilk",
+                        help="optical flow of the residual field (scikit-image; default tvl1+ilk)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 

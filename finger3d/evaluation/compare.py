@@ -210,13 +210,20 @@ def _prepare(image: ImageInput, mask: np.ndarray | None, ppi: float, what: str
             mask = finite if mask is None else (np.asarray(mask, bool) & finite)
         img, _ = load_image(arr)
     if mask is None:
-        m = print_region(img)
+        m = device_print_region(img) if has_black_background(img) else print_region(img)
     else:
         m = np.asarray(mask, bool)
         if m.shape != img.shape:
             raise ConfigError(f"{what} mask shape {m.shape} differs from the image's {img.shape}")
     img, m = _resample(img, m, ppi)
     return img.astype(np.float32), m
+
+
+def device_print_region(image: np.ndarray) -> np.ndarray:
+    """Mask of a device print on black: the blurred picture above grey 0.03, eroded by 7 px
+    (the rule of :func:`finger3d.evaluation.verification.contact_print`)."""
+    fg = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), 3.0) > 0.03
+    return cv2.erode(fg.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0
 
 
 def has_black_background(image: np.ndarray) -> bool:
@@ -279,7 +286,7 @@ def _align(tp: matching.Template, tr: matching.Template, img: np.ndarray, mask: 
 def compare_prints(print_image: ImageInput, reference_image: ImageInput, *,
                    print_mask: np.ndarray | None = None, reference_mask: np.ndarray | None = None,
                    ppi: float = PRINT_PPI, reference_ppi: float = PRINT_PPI,
-                   flow: FlowMethod = "ilk", polarity: Literal["auto", "same", "inverted"] = "auto",
+                   flow: FlowMethod = "tvl1+ilk", polarity: Literal["auto", "same", "inverted"] = "auto",
                    enhance_reference: Literal["auto", "always", "never"] = "auto",
                    min_pairs: int = 6, overlap_erode_px: int = 6) -> Comparison:
     """Score, align and measure the residual distortion of ``print_image`` against
@@ -289,7 +296,8 @@ def compare_prints(print_image: ImageInput, reference_image: ImageInput, *,
     images' shapes) default to the ridge-textured region (:func:`print_region`).
     ``enhance_reference``: CLAHE on the reference before minutiae extraction; ``"auto"`` does it
     for device prints on a black background (dim, flat prints on which mindtct finds few
-    minutiae). ``flow``: ``"ilk"`` (default) or ``"tvl1"``. See the module docstring for the steps.
+    minutiae). ``flow``: ``"tvl1+ilk"`` (default), ``"tvl1"`` or ``"ilk"``
+    (:func:`~finger3d.evaluation.distortion.displacement_field`). See the module docstring for the steps.
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}

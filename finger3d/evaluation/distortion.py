@@ -5,7 +5,7 @@ pixel is ``PRINT_PIXEL_MM`` = 0.0508 mm. A displacement field ``d`` is float32 (
 (dx, dy) in px: the reference pixel y shows the same skin as the point ``y + d(y)`` of the
 *moving* (aligned) print; NaN outside the overlap.
 
-- :func:`displacement_field`: optical flow (scikit-image TV-L1 or iterative Lucas-Kanade) on the
+- :func:`displacement_field`: optical flow (scikit-image TV-L1, refined by Lucas-Kanade) on the
   band-passed, locally normalised prints (:func:`finger3d.evaluation.alignment.band_pass`), so
   that the brightness and contrast of the two captures do not matter, then a masked Gaussian
   smoothing. Optical flow on ridges resolves displacements up to about half a ridge period
@@ -23,7 +23,8 @@ import numpy as np
 from ..units import PRINT_PIXEL_MM
 from .alignment import Similarity, band_pass, fit_similarity
 
-FlowMethod = Literal["tvl1", "ilk"]
+FlowMethod = Literal["tvl1+ilk", "tvl1", "ilk"]
+FLOW_METHODS = ("tvl1+ilk", "tvl1", "ilk")
 
 
 def _masked_gauss(values: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
@@ -35,19 +36,28 @@ def _masked_gauss(values: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndar
 
 
 def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarray, *,
-                       method: FlowMethod = "ilk", smoothing_sigma_px: float = 3.0,
-                       attachment: float = 5.0, margin_px: int = 16) -> np.ndarray:
+                       method: FlowMethod = "tvl1+ilk", smoothing_sigma_px: float = 3.0,
+                       margin_px: int = 16, tvl1_params: dict | None = None) -> np.ndarray:
     """Dense displacement (dx, dy) px from ``reference`` to ``moving`` inside ``mask``.
 
     ``reference`` and ``moving``: same-shape grey prints, ridges of the same polarity, NaN
-    allowed outside ``mask`` (bool, the overlap). ``method``: ``"ilk"``
-    (``skimage.registration.optical_flow_ilk``, radius 7 px, 3 warps; the default: on the
-    synthetic pairs of tests/test_compare.py it recovers known warps within 0.02 mm RMS in
-    0.3-0.4 s at ~450x500) or ``"tvl1"`` (``optical_flow_tvl1``: 0.018 / 0.065 mm there in
-    0.5-1.5 s; smoother, but it under-fits a 2.5 px radial swelling). Returns float32 (2, H, W), NaN outside ``mask``; the flow is
+    allowed outside ``mask`` (bool, the overlap). ``method`` (scikit-image's optical flows):
+
+    - ``"tvl1+ilk"`` (default): ``optical_flow_tvl1`` at half resolution (robust, captures the
+      large-scale field), then ``optical_flow_ilk`` (radius 7 px) on the print warped by it, its
+      correction clipped to +-2 px and smoothed, composed with the first field. TV-L1 alone
+      under-fits smooth strains (a radial swelling); Lucas-Kanade alone is unstable where real
+      prints are faint (fields of several mm). On the known warps of tests/test_compare.py:
+      0.015 / 0.025 mm RMS error (sinusoid / swelling), against tvl1 0.023 / 0.048 and ilk
+      0.018 / 0.018 (but ilk alone gave 0.4-0.8 mm RMS with outliers up to 8 mm on the real
+      ds1 pair where this gives 0.17-0.24 mm, max 0.8); about 1-2 CPU-s at ~500x500;
+    - ``"tvl1"``: ``optical_flow_tvl1`` alone (half resolution);
+    - ``"ilk"``: ``optical_flow_ilk`` alone (radius 7 px, 3 warps).
+
+    Returns float32 (2, H, W), NaN outside ``mask``; the flow is
     computed on the bounding box of the mask plus ``margin_px``.
     """
-    from skimage.registration import optical_flow_ilk, optical_flow_tvl1
+    from skimage.registration import optical_flow_ilk
 
     m = np.asarray(mask, bool)
     out = np.full((2,) + m.shape, np.nan, np.float32)
@@ -59,13 +69,14 @@ def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarr
     box = (slice(y0, y1), slice(x0, x1))
     ref = band_pass(np.asarray(reference)[box], m[box])
     mov = band_pass(np.asarray(moving)[box], m[box])
-    if method not in ("ilk", "tvl1"):
-        raise ValueError(f"unknown flow method {method!r} (ilk, tvl1)")
-    if method == "tvl1":
-        v_row, v_col = optical_flow_tvl1(ref, mov, attachment=attachment, tightness=0.3,
-                                         num_warp=3, num_iter=5, tol=1e-3)
-    else:
+    if method not in FLOW_METHODS:
+        raise ValueError(f"unknown flow method {method!r} ({', '.join(FLOW_METHODS)})")
+    if method == "ilk":
         v_row, v_col = optical_flow_ilk(ref, mov, radius=7, num_warp=3)
+    else:
+        v_row, v_col = _tvl1(ref, mov, **(tvl1_params or {}))
+        if method == "tvl1+ilk":
+            v_row, v_col = _refine_ilk(ref, mov, v_row, v_col)
     if smoothing_sigma_px > 0:
         v_row = _masked_gauss(v_row, m[box], smoothing_sigma_px)
         v_col = _masked_gauss(v_col, m[box], smoothing_sigma_px)
@@ -73,6 +84,46 @@ def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarr
     out[1][box] = v_row
     out[:, ~m] = np.nan
     return out
+
+
+def _tvl1(ref: np.ndarray, mov: np.ndarray, attachment: float = 2.0, tightness: float = 0.3,
+          num_warp: int = 5, num_iter: int = 10, downscale: int = 2, prefilter: bool = False
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """TV-L1 flow (row, col components, px of the input), optionally computed ``downscale``
+    times smaller (the ridge band survives a factor 2: a 10 px period becomes 5 px)."""
+    from skimage.registration import optical_flow_tvl1
+
+    if downscale > 1:
+        h, w = ref.shape
+        size = (max(8, w // downscale), max(8, h // downscale))
+        r = cv2.resize(ref, size, interpolation=cv2.INTER_AREA)
+        m = cv2.resize(mov, size, interpolation=cv2.INTER_AREA)
+        vr, vc = optical_flow_tvl1(r, m, attachment=attachment, tightness=tightness,
+                                   num_warp=num_warp, num_iter=num_iter, tol=1e-3, prefilter=prefilter)
+        fy, fx = h / size[1], w / size[0]
+        vr = cv2.resize(vr.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) * fy
+        vc = cv2.resize(vc.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) * fx
+        return vr, vc
+    return optical_flow_tvl1(ref, mov, attachment=attachment, tightness=tightness,
+                             num_warp=num_warp, num_iter=num_iter, tol=1e-3, prefilter=prefilter)
+
+
+def _refine_ilk(ref: np.ndarray, mov: np.ndarray, v_row: np.ndarray, v_col: np.ndarray,
+                clip_px: float = 2.0, sigma_px: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    """Refine a flow by Lucas-Kanade on the moving image warped by it: the correction d
+    (clipped to +-``clip_px``, Gaussian-smoothed) and the composition y -> y + d -> v(y + d)."""
+    from skimage.registration import optical_flow_ilk
+
+    h, w = ref.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    vr, vc = v_row.astype(np.float32), v_col.astype(np.float32)
+    warped = cv2.remap(mov, xx + vc, yy + vr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    dr, dc = optical_flow_ilk(ref, warped, radius=7, num_warp=2)
+    dr = cv2.GaussianBlur(np.clip(dr, -clip_px, clip_px).astype(np.float32), (0, 0), sigma_px)
+    dc = cv2.GaussianBlur(np.clip(dc, -clip_px, clip_px).astype(np.float32), (0, 0), sigma_px)
+    vr2 = cv2.remap(vr, xx + dc, yy + dr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    vc2 = cv2.remap(vc, xx + dc, yy + dr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return dr + vr2, dc + vc2
 
 
 def split_similarity(field: np.ndarray, mask: np.ndarray, step_px: int = 4
