@@ -270,8 +270,9 @@ def calibrate(pairs: Sequence[PhotoPair], reference_ppi: float = 500.0, span: fl
             rows = np.concatenate([np.flatnonzero(pair_finger == fingers[q]) for q in pick])
             boots.append(_peak(grid, np.median(pair_scores[rows], 0)))
         per_finger = {str(f): _peak(grid, pair_scores[pair_finger == f].mean(0)) for f in fingers}
-        shapes = {images[p.photo].shape[:2] for p in vp}
-        size = None if len(shapes) != 1 else (next(iter(shapes))[1], next(iter(shapes))[0])
+        shapes = [images[p.photo].shape[:2] for p in vp]
+        rows, cols = max(set(shapes), key=shapes.count)      # the rig's usual photo size
+        size = (int(cols), int(rows))
         result.append(ViewCalibration(
             view, best, (float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))),
             per_finger, float(np.interp(np.log(best), np.log(grid), _smooth(curve))), centre, grid,

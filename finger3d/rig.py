@@ -12,7 +12,8 @@ A rig profile is a small versioned JSON file (``assets/rigs/<name>.json`` for th
 Per view: ``input_ppi`` (pixels per inch on the finger in photos of ``image_size`` = [width,
 height] px), ``roll_deg`` (the camera's roll about the finger axis, deg, the rotate methods take
 it; + = the camera sits to the finger's right as in the synthetic "right" view), and
-``tip_direction`` (where the fingertip points in its photos). ``view_pattern`` (optional) is a
+``tip_direction`` (where the fingertip points in its photos; a photo turned a quarter turn from
+``image_size`` reads its own). ``view_pattern`` (optional) is a
 regular expression whose ``view`` group reads the view's name or index from a file stem.
 
 A photo of another size with the same aspect ratio is taken as resized (its ppi scaled by the
@@ -56,6 +57,14 @@ class RigView:
     tip_direction: str = "auto"
     image_size: tuple[int, int] | None = None
     ppi_interval: tuple[float, float] | None = None   # calibration's 95% bootstrap interval
+
+    def turned(self, image_shape: tuple[int, int] | None) -> bool:
+        """Whether a photo of ``image_shape`` (rows, cols) is turned a quarter turn from the
+        rig's ``image_size`` (portrait where the rig writes landscape): its tip direction is
+        then read from the photo, not taken from the profile."""
+        if image_shape is None or self.image_size is None or self.image_size[0] == self.image_size[1]:
+            return False
+        return (image_shape[1] > image_shape[0]) != (self.image_size[0] > self.image_size[1])
 
     def ppi_for(self, image_shape: tuple[int, int] | None) -> float:
         """The ppi of a photo of ``image_shape`` (rows, cols): scaled by the width ratio when the
@@ -107,7 +116,7 @@ class Rig:
         tip already set in ``config`` is kept)."""
         config = config or PipelineConfig()
         pre = dataclasses.replace(config.preprocess, input_ppi=view.ppi_for(image_shape))
-        if pre.tip_direction == "auto" and view.tip_direction != "auto":
+        if pre.tip_direction == "auto" and view.tip_direction != "auto" and not view.turned(image_shape):
             pre = dataclasses.replace(pre, tip_direction=view.tip_direction)
         unw = config.unwarp
         if unw.roll_deg is None and view.roll_deg is not None:

@@ -383,6 +383,6 @@ def test_cache_name_follows_the_truth_file_and_the_preprocessing(tmp_path, monke
     os.utime(src, ns=(src.stat().st_atime_ns, src.stat().st_mtime_ns + 10 ** 9))
     b = cache_name(tmp_path / "f_c0_front.png", src)
     assert b != a
-    changed = dataclasses.replace(config.PreprocessConfig(), period_method="fourier")
-    monkeypatch.setattr(config, "PreprocessConfig", lambda: changed)
+    changed = dataclasses.replace(config.network_frame_preprocess(), period_method="fourier")
+    monkeypatch.setattr(config, "network_frame_preprocess", lambda: changed)
     assert cache_name(tmp_path / "f_c0_front.png", src) != b

@@ -41,24 +41,29 @@ def test_period_rule_targets_500ppi_contact_prints():
 
 
 def test_input_ppi_sets_the_scale_and_prints_true_500ppi():
-    """A synthetic photo of known ppi: with input_ppi the print's ridge period (px) equals the
-    contact print's (both 500 ppi) within 6%, whatever the period rule would have said."""
+    """Synthetic photos of known ppi: with input_ppi the scale is the physical one, the measured
+    ridge period is the generator's in mm, and the raw print's period (px at 500 ppi) is the
+    contact print's (median over the three fingers; single fingers differ by up to ~11%, the
+    central disk's period against the whole print's)."""
     from finger3d.ridges import mean_ridge_period
 
-    stem = "finger00000_c0_front"
-    ppi = _meta(stem)["ppi_at_pad"]
-    rec = finger3d.reconstruct(SAMPLES / f"{stem}.png",
-                               PipelineConfig(preprocess=PreprocessConfig(input_ppi=ppi)))
-    assert rec.scale_source == "ppi"
-    assert rec.prep.scale == pytest.approx(scale_from_ppi(ppi))
-    assert rec.input_ppi == pytest.approx(ppi)
-    p = rec.unwarp("raw")
-    printed = mean_ridge_period(p.image, p.mask, method="fourier")
-    contact = finger3d.io.read_image(SAMPLES / "finger00000_contact0.png")
-    reference = mean_ridge_period(contact, contact < 0.95, method="fourier")
-    assert printed == pytest.approx(reference, rel=0.06)
-    # the period is now a measurement in mm: the generator's finger has mean_period_mm
-    assert rec.ridge_period_mm == pytest.approx(_meta(stem)["mean_period_mm"], rel=0.12)
+    period_err, print_err = [], []
+    for i in range(3):
+        stem = f"finger{i:05d}_c0_front"
+        meta = _meta(stem)
+        rec = finger3d.reconstruct(SAMPLES / f"{stem}.png",
+                                   PipelineConfig(preprocess=PreprocessConfig(input_ppi=meta["ppi_at_pad"])))
+        assert rec.scale_source == "ppi"
+        assert rec.prep.scale == pytest.approx(scale_from_ppi(meta["ppi_at_pad"]))
+        assert rec.input_ppi == pytest.approx(meta["ppi_at_pad"])
+        period_err.append(abs(rec.ridge_period_mm / meta["mean_period_mm"] - 1))
+        p = rec.unwarp("raw")
+        contact = finger3d.io.read_image(SAMPLES / f"finger{i:05d}_contact0.png")
+        printed = mean_ridge_period(p.image, p.mask, method="fourier")
+        reference = mean_ridge_period(contact, contact < 0.95, method="fourier")
+        print_err.append(abs(printed / reference - 1))
+    assert np.median(period_err) < 0.05
+    assert np.median(print_err) < 0.08
 
 
 def test_network_frame_resampling_keeps_the_shape():

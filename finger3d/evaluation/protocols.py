@@ -237,16 +237,19 @@ DS1_SIRE_PERIOD_PX = 9.1   # the data notes'; 8.9 px measured in the prints' cen
 
 
 def ds1_samples(root: str | os.PathLike) -> list[Sample]:
-    """ds1 set: raw views ``raw/<s>_<f>_1_<view>.png`` (contactless, capture 1) and the device's
-    unwrapped prints ``sire/SIRE-<s>_<f>_<c>.png`` (kind 'contact', view 'sire'). Finger id is
+    """ds1 set: raw views ``raw/[<s>/]<s>_<f>_1_<view>.png`` (contactless, capture 1) and the
+    device's unwrapped prints ``sire/[<s>/]SIRE-<s>_<f>_<c>.png|bmp`` (kind 'contact', view
+    'sire'). Reads both the shipped half-size layout (assets/real/ds1, flat folders) and the
+    data set's own (one folder per subject, full-size photos, BMP prints). Finger id is
     ``<s>_<f>``; only fingers with raw views are kept."""
     root = Path(root)
     out = []
-    for p in sorted((root / "raw").glob("*_*_*_*.png")):
+    for p in sorted((root / "raw").rglob("*_*_*_*.png"), key=lambda q: q.name):
         s, f, c, v = p.stem.split("_")
         out.append(Sample(f"raw/{s}_{f}/{v}/{c}", str(p), f"{s}_{f}", int(c), v, "contactless"))
     fingers = {s.finger for s in out}
-    for p in sorted((root / "sire").glob("SIRE-*_*_*.png")):
+    sire = [p for p in (root / "sire").rglob("SIRE-*_*_*.*") if p.suffix.lower() in (".png", ".bmp")]
+    for p in sorted(sire, key=lambda q: q.name):
         s, f, c = p.stem[len("SIRE-"):].split("_")
         if f"{s}_{f}" in fingers:
             out.append(Sample(f"sire/{s}_{f}/{c}", str(p), f"{s}_{f}", int(c), "sire", "contact"))
