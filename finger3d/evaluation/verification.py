@@ -122,6 +122,18 @@ def _timed(make: Callable[[], Any]) -> PrintOut:
 
 
 @dataclass(frozen=True)
+class RigBySubject:
+    """A rig per subject (the part of the finger id before "_"): leave-one-subject-out, each
+    subject's photos get the rig calibrated on the others (``default`` for unlisted ones)."""
+
+    rigs: Mapping[str, Any]
+    default: Any = None
+
+    def __call__(self, sample: Sample) -> Any:
+        return self.rigs.get(sample.finger.split("_")[0], self.default)
+
+
+@dataclass(frozen=True)
 class PipelineSource:
     """Prints from the project's pipeline: ``finger3d.reconstruct(image, config).unwarp(m)``.
 
@@ -132,6 +144,8 @@ class PipelineSource:
     contact_scale: float = 1.0
     label: str = "pipeline (network)"
     pose_roll: Mapping[str, float] | None = None
+    rig: Any = None          # a finger3d.rig.Rig (each photo's scale, tip, roll by its view), or
+                             # a callable sample -> Rig (e.g. RigBySubject, leave-one-subject-out)
 
     def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
         if sample.kind == "contact":
@@ -139,7 +153,9 @@ class PipelineSource:
             return {m: p for m in methods}
         import finger3d
 
-        rec = finger3d.reconstruct(sample.image, with_pose_roll(self.config, sample, self.pose_roll))
+        config = with_pose_roll(self.config, sample, self.pose_roll)
+        rig = self.rig(sample) if callable(self.rig) else self.rig
+        rec = finger3d.reconstruct(sample.image, config, rig=rig, view=sample.view if rig else None)
         return {m: _timed(lambda: rec.unwarp(m)) for m in methods}
 
 
@@ -663,7 +679,7 @@ def genuine_increase(pairs: Sequence[Pair], templates: Templates, method: str,
 #: their central disk the period is 8.9 px (autocorrelation; 8.6 px Fourier, see
 #: tests/test_preprocess.py::test_ds1_device_prints_period), but against our period-scaled
 #: probes 10 / 9.1 scored best (view-0 raw medians 54 / 53 / 46 for 10/9.1, 10/8.9, 10/8.63)
-DS1_SIRE_SCALE = 10.0 / 9.1
+DS1_SIRE_SCALE = 10.0 / 9.1   # the old 10 px convention; prints are now true 500 ppi: use 1.0
 
 
 @dataclass
@@ -681,8 +697,9 @@ def ds1_experiment(source: Source | None = None, root: str | os.PathLike = DS1_R
                    methods: Sequence[str] = MATCHING_METHODS, runner: Runner | None = None) -> Ds1Result:
     """Each finger's raw views 0/1/2 (capture 1) and their unwarps against the SIRE print of
     capture 2, for every finger (genuine: same finger). Median genuine score, impostor
-    distribution and EER per view and method."""
-    source = source or PipelineSource(contact_scale=DS1_SIRE_SCALE)
+    distribution and EER per view and method. The SIRE prints are used as they are (500 ppi);
+    the default source scales the photos by the bundled ds1 rig profile."""
+    source = source or PipelineSource(rig="ds1")
     samples = ds1_samples(root)
     pairs = ds1_pairs(samples)
     used = {p.probe for p in pairs} | {p.reference for p in pairs}
