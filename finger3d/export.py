@@ -15,6 +15,8 @@ Files written in the output folder (every one atomically: temporary name, then r
 ``maps.npz``                gradient (2,H,W) mm/px, orientation deg, period px, mask, depth,
                             transform (2x3 input -> preprocessed), input_shape, pixel_mm
 ``mesh.ply`` ``mesh.glb``   surface mesh, mm, vertex colours from the photo (trimesh)
+``compare_<method>_*.png``   with a reference print: residual-distortion heatmap (mm),
+                            checkerboard, overlay, minutiae pairs (figures in report.json)
 ``report.json``             parameters, timings, quality figures, versions, files
 =========================== ===============================================================
 """
@@ -51,6 +53,8 @@ class ExportOptions:
     mesh: bool = True                            # PLY + GLB
     minutiae: bool = True                        # NBIS ISO template + .xyt per print
     nfiq2: bool = True                           # NFIQ2 score per print (nbis-py; may be unavailable)
+    reference: str | None = None                 # a reference print: compare each unwarp with it
+    reference_ppi: float = PRINT_PPI             # its resolution
 
 
 def method_file_stem(method: str) -> str:
@@ -99,6 +103,9 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
         if getattr(res, "energy", None) is not None:
             info["energy"] = float(res.energy)
         info["period_spread"] = _period_spread(res.image, res.mask)
+        if options.reference is not None:
+            info["comparison"], picture_files = compare_to_reference(res, options, stem)
+            files.update(picture_files)
         if options.minutiae or options.nfiq2:
             t = time.perf_counter()
             try:
@@ -274,6 +281,22 @@ def build_report(rec: Reconstruction, prints: dict, export_timings: dict, files:
         "versions": versions(rec),
         "files": files,
     }
+
+
+def compare_to_reference(res, options: ExportOptions, stem: str) -> tuple[dict, dict[str, bytes]]:
+    """An unwarped print against ``options.reference``
+    (:func:`finger3d.evaluation.compare.compare_prints`): its summary (score, residual RMS and
+    p90 in mm, pairs, alignment) and the pictures ``compare_<stem>_{heatmap,checkerboard,
+    overlay,pairs}.png``. A failing comparison is reported, never fails the export."""
+    from .evaluation.compare import compare_prints, comparison_files
+
+    try:
+        c = compare_prints(res.image, options.reference, print_mask=res.mask,
+                           reference_ppi=options.reference_ppi)
+    except Exception as exc:  # noqa: BLE001 - one bad comparison keeps the prints
+        return {"error": f"{type(exc).__name__}: {exc}"[:200]}, {}
+    return ({"reference": options.reference, "reference_ppi": options.reference_ppi, **c.summary()},
+            comparison_files(c, f"compare_{stem}_"))
 
 
 def _period_spread(image: np.ndarray, mask: np.ndarray) -> float | None:

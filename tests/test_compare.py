@@ -15,6 +15,7 @@ from finger3d.evaluation.alignment import Similarity, align_images, fit_similari
 from finger3d.evaluation.compare import compare_prints
 from finger3d.io import read_image
 from finger3d.units import PRINT_PIXEL_MM
+from pipeline_helpers import contactless_sample, needs_stages, needs_weights
 
 ROOT = Path(__file__).resolve().parent.parent
 FVC = ROOT / "assets" / "real" / "fvc2002_db2b"
@@ -209,3 +210,30 @@ def test_cli_compare_missing_or_corrupt_file_is_one_line_error(tmp_path, capsys)
                  "--reference-ppi", "0"])
     assert code == 2 and "--reference-ppi" in capsys.readouterr().err
     assert not (tmp_path / "o" / "compare.json").exists()
+
+
+@needs_stages
+@needs_weights
+def test_run_with_reference_puts_the_comparison_in_report_json(tmp_path, capsys):
+    photo = contactless_sample()
+    contact = Path(str(photo).replace("_c0_front", "_contact0"))
+    if not contact.is_file():
+        pytest.skip(f"no contact print beside {photo}")
+    out = tmp_path / "run"
+    code = main(["run", str(photo), "--out", str(out), "--unwarp", "raw,ellipsoidal", "--no-mesh",
+                 "--no-nfiq2", "--reference", str(contact), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    report = json.loads((out / "report.json").read_text())
+    for method in ("raw", "ellipsoidal"):
+        cmp_ = report["prints"][method]["comparison"]
+        assert {"score", "residual_rms_mm", "residual_p90_mm", "n_pairs", "alignment"} <= set(cmp_)
+        assert isinstance(cmp_["score"], int) and cmp_["n_pairs"] >= 0
+        stem = method
+        assert (out / f"compare_{stem}_heatmap.png").is_file()
+        assert f"compare_{stem}_heatmap.png" in report["files"]
+    # a missing reference is a one-line error before any work
+    code = main(["run", str(photo), "--out", str(tmp_path / "run2"), "--reference",
+                 str(tmp_path / "none.png")])
+    err = capsys.readouterr().err
+    assert code == 3 and err.count("\n") == 1 and "none.png: no such file" in err
+    assert not (tmp_path / "run2" / "report.json").exists()

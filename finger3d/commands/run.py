@@ -87,14 +87,38 @@ def export_options_from_args(args: argparse.Namespace):
     if names == ["all"]:
         names = list(UNWARP_METHODS)
     methods = tuple(dict.fromkeys(check_unwarp_method(m) for m in names))
+    reference, reference_ppi = reference_from_args(args)
     return ExportOptions(methods=methods, mesh=not args.no_mesh, minutiae=not args.no_minutiae,
-                         nfiq2=not args.no_nfiq2)
+                         nfiq2=not args.no_nfiq2, reference=reference, reference_ppi=reference_ppi)
+
+
+def reference_from_args(args: argparse.Namespace) -> tuple[str | None, float]:
+    """``--reference`` (checked readable now: a bad file is a one-line error before any work)
+    and ``--reference-ppi``."""
+    from ..io import read_image
+    from ..units import PRINT_PPI
+
+    reference = getattr(args, "reference", None)
+    ppi = getattr(args, "reference_ppi", None)
+    ppi = PRINT_PPI if ppi is None else float(ppi)
+    if not ppi > 0:
+        raise ConfigError(f"--reference-ppi must be > 0, got {ppi:g}")
+    if reference is None:
+        return None, ppi
+    read_image(reference)
+    return str(reference), ppi
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", type=Path, help="contactless photo (PNG, JPEG, BMP, TIFF)")
     parser.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
     add_config_arguments(parser)
+    parser.add_argument("--reference", type=Path, default=None, metavar="REF",
+                        help="a contact or device print of the same finger: per unwarp, the NBIS "
+                             "score, alignment and residual distortion go into report.json "
+                             "(prints.<method>.comparison) and compare_<method>_*.png")
+    parser.add_argument("--reference-ppi", type=float, default=None, metavar="N",
+                        help="resolution of REF (default 500; ds1 device prints: 455)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
