@@ -54,6 +54,8 @@ def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarr
     - ``"tvl1"``: ``optical_flow_tvl1`` alone (half resolution);
     - ``"ilk"``: ``optical_flow_ilk`` alone (radius 7 px, 3 warps).
 
+    ``tvl1_params`` override the TV-L1 settings of ``_tvl1`` (attachment 2, 5 warps, 10
+    iterations, half resolution: chosen on the known warps; a larger attachment fits noise).
     Returns float32 (2, H, W), NaN outside ``mask``; the flow is
     computed on the bounding box of the mask plus ``margin_px``.
     """
