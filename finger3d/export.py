@@ -95,7 +95,7 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
     prints: dict[str, dict[str, Any]] = {}
     for method in methods:
         res = rec.unwarp(method)
-        png = print_png(res.image, res.mask)
+        png = print_png(res.image, res.mask, rec.scale_source)
         stem = method_file_stem(method)
         files[f"print_{stem}.png"] = png
         info: dict[str, Any] = {"file": f"print_{stem}.png", "shape": list(np.shape(res.image)),
@@ -190,13 +190,18 @@ def is_done(out_dir: str | Path) -> bool:
 # --------------------------------------------------------------------------------------------
 # Encoders
 # --------------------------------------------------------------------------------------------
-def print_png(image: np.ndarray, mask: np.ndarray | None = None) -> bytes:
-    """An unwarped print as 8-bit PNG bytes, 500 dpi, white (1.0) outside ``mask`` / NaN."""
+def print_png(image: np.ndarray, mask: np.ndarray | None = None, scale_source: str | None = None
+              ) -> bytes:
+    """An unwarped print as 8-bit PNG bytes, 500 dpi, white (1.0) outside ``mask`` / NaN; the
+    PNG text says its ppi and, when given, where its scale came from (``scale_source``)."""
     img = np.array(image, dtype=np.float32)
     img[~np.isfinite(img)] = 1.0
     if mask is not None:
         img[~np.asarray(mask, bool)] = 1.0
-    return encode_png(img, dpi=PRINT_PPI, text={"finger3d": __version__, "ppi": f"{PRINT_PPI:g}"})
+    text = {"finger3d": __version__, "ppi": f"{PRINT_PPI:g}"}
+    if scale_source:
+        text["scale_source"] = scale_source
+    return encode_png(img, dpi=PRINT_PPI, text=text)
 
 
 def depth_png(depth: np.ndarray) -> bytes:
@@ -276,11 +281,31 @@ def build_report(rec: Reconstruction, prints: dict, export_timings: dict, files:
             "period_spread_preprocessed": _period_spread(rec.preprocessed, mask),
             "yaw_deg": _maybe_float(getattr(rec.prep, "yaw_deg", None)),
             "input_ridge_period_px": _maybe_float(getattr(rec.prep, "input_ridge_period_px", None)),
+            # ridge evidence of the finger check (finger3d.quality): score 0-1, weak, warning
+            "ridges": rec.quality.to_dict() if getattr(rec, "quality", None) is not None else None,
         },
+        "scale": scale_report(rec),
         "prints": prints,
         "versions": versions(rec),
         "files": files,
     }
+
+
+def scale_report(rec: Reconstruction) -> dict:
+    """Where the prints' 500 ppi comes from: the source ("rig <name>, view <view>", "ppi",
+    "fixed scale" or "ridge period"), the photo's ppi on the finger, the measured ridge period
+    (mm; a measurement only when the scale is known) and the expected relative scale error of
+    the period rule (None when the scale is given)."""
+    from .units import PERIOD_RULE_SCALE_ERROR
+
+    rule = rec.prep.scale_source == "ridge period"
+    return {"source": rec.scale_source, "input_ppi": float(rec.input_ppi),
+            "print_ppi": PRINT_PPI, "preprocessed_px_per_input_px": float(rec.prep.scale),
+            "ridge_period_mm": float(rec.ridge_period_mm),
+            "expected_scale_error": PERIOD_RULE_SCALE_ERROR if rule else None,
+            "note": ("period rule: the finger's ridge period is assumed to be the 500 ppi "
+                     "contact prints' mean; give --ppi or --rig for a true scale") if rule else
+                    "physical scale: prints are true 500 ppi"}
 
 
 def compare_to_reference(res, options: ExportOptions, stem: str) -> tuple[dict, dict[str, bytes]]:

@@ -31,6 +31,7 @@ import dataclasses
 import os
 import threading
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,8 +52,7 @@ STAGES = ("load", "preprocess", "finger_check", "network", "integration")  # unw
 MIN_GREY_RANGE = 0.04        # p99 - p1 of the input grey levels; below it the image is blank
 MIN_MASK_FRACTION = 0.02     # finger mask / preprocessed frame area
 MIN_MASK_PIXELS = 48 * 48    # preprocessed px (0.05 mm): a finger holds far more than 2.4x2.4 mm
-MIN_RIDGE_IN_BAND = 0.5      # share of local periods at the ridge scale (see ridge_evidence)
-MIN_RIDGE_COHERENCE = 0.45   # mean orientation coherence of the structure tensor in the mask
+# ridge evidence (weak ridges warn, no ridges refuse): finger3d.quality
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,6 +90,23 @@ class Reconstruction:
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
     _method_locks: dict[str, threading.Lock] = field(default_factory=dict, repr=False, compare=False)
     _mesh: Any = field(default=None, repr=False, compare=False)
+    rig_view: str | None = None
+
+    @property
+    def scale_source(self) -> str:
+        """Where the physical scale came from: "rig <name>, view <view>", "ppi", "fixed scale"
+        or "ridge period" (the period rule: expect ``units.PERIOD_RULE_SCALE_ERROR``)."""
+        return self.rig_view or self.prep.scale_source
+
+    @property
+    def input_ppi(self) -> float:
+        """px per inch on the finger in the photo (given, or implied by the period rule)."""
+        return self.prep.input_ppi
+
+    @property
+    def ridge_period_mm(self) -> float:
+        """Mean ridge period of the central disk, mm (a measurement when the scale is known)."""
+        return self.prep.ridge_period_mm
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -142,6 +159,12 @@ class Reconstruction:
         """Integration start point, (x, y) preprocessed px: depth 0 there and the unwarps'
         origin (``IntegrationConfig.start``)."""
         return tuple(self.integration.start_xy)
+
+    @property
+    def quality(self):
+        """The :class:`finger3d.quality.FingerQuality` of the photo's ridges (``score`` 0-1,
+        ``weak``, one-line ``warning``), measured by the finger check."""
+        return getattr(self.prep, "quality", None)
 
     @property
     def transform(self) -> np.ndarray:
@@ -229,7 +252,10 @@ class Reconstruction:
         """
         first = first_changed_stage(self.config, config)
         if first == "preprocess":
-            return _run(self.input_image, config, self.source, load_seconds=self.timings.get("load", 0.0))
+            rec = _run(self.input_image, config, self.source, load_seconds=self.timings.get("load", 0.0))
+            if config.preprocess.input_ppi == self.config.preprocess.input_ppi:
+                rec.rig_view = self.rig_view
+            return rec
         timings = {k: v for k, v in self.timings.items() if not k.startswith("unwarp:")}
         cpu = {k: v for k, v in self.cpu_seconds.items() if not k.startswith("unwarp:")}
         network, integration = self.network, self.integration
@@ -244,7 +270,7 @@ class Reconstruction:
         else:
             reused.append("integration")
         rec = Reconstruction(self.input_image, self.prep, network, integration, config, self.source,
-                             timings, tuple(reused), cpu_seconds=cpu)
+                             timings, tuple(reused), cpu_seconds=cpu, rig_view=self.rig_view)
         if first is None:  # identical config: the unwarps are still valid
             rec._unwarps = dict(self._unwarps)
             rec.timings.update({k: v for k, v in self.timings.items() if k.startswith("unwarp:")})
@@ -278,7 +304,8 @@ def check_unwarp_method(method: str) -> str:
 # --------------------------------------------------------------------------------------------
 # Entry point
 # --------------------------------------------------------------------------------------------
-def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstruction:
+def reconstruct(image_or_path, config: PipelineConfig | None = None, *, rig=None,
+                view: str | int | None = None) -> Reconstruction:
     """Reconstruct the 3D finger from one contactless photo.
 
     Parameters
@@ -286,6 +313,13 @@ def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstr
     image_or_path : a path (PNG, JPEG, BMP, TIFF), encoded image ``bytes``, or an array
         (grey (H, W) or colour (H, W, 3|4), uint8 / uint16 / float in [0, 1])
     config : :class:`PipelineConfig` (default: all defaults, shipped weights)
+    rig : a :class:`finger3d.rig.Rig`, a bundled rig's name ("ds1") or a profile's path: the
+        photo's physical scale, tip direction and roll come from the rig's ``view``
+    view : the rig's view, by name or index (None: read from the file name with the rig's
+        ``view_pattern``, or the only view of a one-camera rig)
+
+    Without a rig, ``config.preprocess.input_ppi`` (when set) gives the scale, else the period
+    rule (the central disk's ridge period scaled to that of 500 ppi contact prints).
 
     Returns
     -------
@@ -299,7 +333,21 @@ def reconstruct(image_or_path, config: PipelineConfig | None = None) -> Reconstr
         image, name = decode_image(bytes(image_or_path), "<bytes>", limit), "<bytes>"
     else:
         image, name = load_image(image_or_path, limit)
-    return _run(image, config, name, load_seconds=time.perf_counter() - t0)
+    rig_view = None
+    if rig is not None:
+        from .rig import load_rig
+
+        rig = load_rig(rig)
+        chosen = rig.view(view, filename=name if name not in (None, "<bytes>", "<array>") else None)
+        config = rig.config_for(chosen, config, image.shape[:2])
+        rig_view = f"rig {rig.name}, view {chosen.name}"
+    elif view is not None:
+        from .errors import ConfigError
+
+        raise ConfigError(f"view={view!r} needs a rig (rig='ds1' or a profile's path)")
+    rec = _run(image, config, name, load_seconds=time.perf_counter() - t0)
+    rec.rig_view = rig_view
+    return rec
 
 
 def _run(image: np.ndarray, config: PipelineConfig, name: str | None, load_seconds: float) -> Reconstruction:
@@ -318,15 +366,20 @@ def _run_preprocess(image: np.ndarray, config: PipelineConfig, name: str | None,
 
         prep = preprocess(image, config.preprocess)
     with guarded_stage("finger_check", name, timings, cpu):
-        check_finger(prep.image, prep.mask, name)
+        prep.quality = check_finger(prep.image, prep.mask, name,
+                                    prep.input_ridge_period_px * prep.scale, prep.quality,
+                                    int(np.count_nonzero(prep.input_mask)))
     return prep
 
 
 def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict,
                  cpu: dict | None = None):
+    from .network.frame import network_frame_factor, predict_in_network_frame
+
     estimator = get_estimator(config)
     with guarded_stage("network", name, timings, cpu):
-        out = estimator.predict(prep.image, prep.mask)
+        factor = network_frame_factor(prep.input_ridge_period_px * prep.scale, config.input_period_px)
+        out = predict_in_network_frame(estimator, prep.image, prep.mask, factor)
         # pin the NaN-outside-the-mask convention whatever the network returns there
         masked = {attr: _nan_outside(getattr(out, attr), prep.mask)
                   for attr in ("orientation", "period", "gradient")
@@ -394,45 +447,28 @@ def check_not_blank(image: np.ndarray, name: str | None) -> None:
         raise NoFingerError(f"no finger: the image is blank ({kind}, grey levels {lo:.3f}-{hi:.3f})", name)
 
 
-def ridge_evidence(image: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
-    """(in_band, coherence) of a preprocessed image (mean ridge period 10 px) inside its mask.
+def check_finger(image: np.ndarray, mask: np.ndarray, name: str | None, period_px: float = float("nan"),
+                 quality=None, input_area: int = 0):
+    """The :class:`finger3d.quality.FingerQuality` of a preprocessed finger (``quality`` when the
+    preprocessing already measured it, else measured here at ``period_px``).
 
-    Computed at half resolution (period ~5 px) for speed, with the estimators of
-    :mod:`finger3d.ridges`. ``in_band``: share of 16x16-block local-Fourier periods within
-    6-16 preprocessed px (ridges at the expected scale). ``coherence``: mean structure-tensor
-    coherence in [0, 1] (one clean local orientation). A fingerprint scores high on both (real
-    ds1 / FVC2002 views: in_band >= 0.68, coherence >= 0.59); white or blurred noise has low
-    coherence (<= 0.30), a smooth ramp or a blank disk has almost no ridge-scale energy.
+    ``input_area``: the region's size in the input photo, px: a region large there but small
+    here is a finger that the period rule mis-scaled (weak, not refused).
+    Raises NoFingerError for a segmented region too small to be a finger or an image with no
+    ridge pattern (blank, noise, text, a ramp, a plain disk); weak ridges are not refused: a
+    :class:`finger3d.quality.WeakRidgesWarning` is issued and the figure returned.
     """
-    import cv2
+    from .quality import WeakRidgesWarning, assess_ridges
 
-    from .ridges import block_spectra, orientation_field
-
-    h, w = mask.shape
-    size = (max(w // 2, 8), max(h // 2, 8))
-    small = cv2.resize(np.asarray(image, np.float32), size, interpolation=cv2.INTER_AREA)
-    m = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    bs = block_spectra(small, m, block_px=16, step_px=16, min_period_px=2.0, max_period_px=15.0)
-    per = bs.period[np.isfinite(bs.period)]
-    in_band = float(np.mean((per >= 3.0) & (per <= 8.0))) if per.size else 0.0
-    _, coh = orientation_field(small, m, gradient_sigma_px=0.5, smoothing_sigma_px=5.0,
-                               return_coherence=True)
-    vals = coh[m & np.isfinite(coh)]
-    coherence = float(vals.mean()) if vals.size else 0.0
-    return in_band, coherence
-
-
-def check_finger(image: np.ndarray, mask: np.ndarray, name: str | None) -> None:
-    """Raise NoFingerError unless the preprocessed image holds a finger with a ridge pattern."""
     area = int(np.count_nonzero(mask))
-    if area < MIN_MASK_PIXELS or area < MIN_MASK_FRACTION * mask.size:
+    if max(area, int(input_area)) < MIN_MASK_PIXELS or area < MIN_MASK_FRACTION * mask.size:
         raise NoFingerError(f"no finger found (segmented region of {area} px is too small)", name)
-    in_band, coherence = ridge_evidence(image, mask)
-    if in_band < MIN_RIDGE_IN_BAND or coherence < MIN_RIDGE_COHERENCE:
-        raise NoFingerError(
-            f"no fingerprint ridge pattern found (ridge-scale share {in_band:.2f}, minimum "
-            f"{MIN_RIDGE_IN_BAND}; orientation coherence {coherence:.2f}, minimum "
-            f"{MIN_RIDGE_COHERENCE})", name)
+    q = quality if quality is not None else assess_ridges(image, mask, period_px)
+    if not q.finger:
+        raise NoFingerError(f"no fingerprint ridge pattern found: {q.reason}", name)
+    if q.weak:
+        warnings.warn(f"{name}: {q.warning}" if name else q.warning, WeakRidgesWarning, stacklevel=2)
+    return q
 
 
 # --------------------------------------------------------------------------------------------

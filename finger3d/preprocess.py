@@ -45,10 +45,11 @@ import numpy as np
 
 from .config import PreprocessConfig
 from .errors import ConfigError, NoFingerError
+from .units import PIXEL_MM, ppi_from_scale, scale_from_ppi
 from .ridges import autocorrelation_period, coarse_ridge_period, mean_ridge_period, orientation_field
 
 __all__ = ["FingerAxis", "Preprocessed", "central_disk", "finger_axis", "preprocess",
-           "segment_finger", "to_input", "to_preprocessed"]
+           "scale_for", "segment_finger", "to_input", "to_preprocessed"]
 
 
 @dataclass
@@ -70,6 +71,9 @@ class Preprocessed:
     disk_radius_px : radius of the period disk, preprocessed px.
     tip_xy : (x, y) of the fingertip end of the finger axis in the input frame, input px.
     tip_evidence : how the tip end was decided ("border", "shape", "config" or "yaw override").
+    scale_source : "ppi", "fixed scale" or "ridge period" (see ``scale_for``).
+    quality : :class:`finger3d.quality.FingerQuality`, the ridge evidence (weak ridges are
+        reported there, not refused; an image with no finger raises NoFingerError).
     timings : seconds per stage.
     """
 
@@ -86,7 +90,21 @@ class Preprocessed:
     disk_radius_px: float
     tip_xy: tuple[float, float] = (float("nan"), float("nan"))
     tip_evidence: str = ""
+    scale_source: str = "ridge period"
     timings: dict[str, float] = field(default_factory=dict)
+    quality: object = None   # finger3d.quality.FingerQuality (None when made elsewhere)
+
+    @property
+    def input_ppi(self) -> float:
+        """Pixels per inch on the finger in the input photo that ``scale`` stands for (true
+        where ``scale_source`` is "ppi"; under the period rule it assumes the finger has the
+        contact prints' mean period)."""
+        return ppi_from_scale(self.scale)
+
+    @property
+    def ridge_period_mm(self) -> float:
+        """The central disk's mean ridge period, mm (a measurement when the scale is known)."""
+        return float(self.input_ridge_period_px * self.scale * PIXEL_MM)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -517,6 +535,8 @@ def _check_config(c: PreprocessConfig) -> None:
         problems.append("axis_ramp_reach must be in [0, 1) and axis_ramp_level in (0, 1)")
     if c.fixed_scale is not None and not 0.05 <= c.fixed_scale <= 20.0:
         problems.append("fixed_scale must be in [0.05, 20] or None")
+    if c.input_ppi is not None and not 25.0 <= c.input_ppi <= 20000.0:
+        problems.append("input_ppi must be in [25, 20000] or None")
     if problems:
         raise ConfigError("invalid PreprocessConfig: " + "; ".join(problems))
 
@@ -618,12 +638,14 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
             cx, cy, radius = central_disk(mask, axis, cfg)
     else:
         cx, cy, radius = central_disk(mask, axis, cfg)
-    period, coherence = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
-    if not np.isfinite(period) or coherence < cfg.min_ridge_coherence:
-        raise NoFingerError(f"no ridge pattern found in the central disk of the finger "
-                            f"(orientation coherence {coherence:.2f}, minimum "
-                            f"{cfg.min_ridge_coherence:.2f})")
-    scale = float(cfg.target_ridge_period_px / period if cfg.fixed_scale is None else cfg.fixed_scale)
+    period, _ = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
+    if not np.isfinite(period):   # no clear period in the disk: the whole finger's coarse one
+        period = coarse_ridge_period(enhanced, mask, cfg.min_ridge_period_px,
+                                     cfg.max_ridge_period_px)[0]
+    if not np.isfinite(period) and cfg.input_ppi is None and cfg.fixed_scale is None:
+        raise NoFingerError("no ridge pattern found (no ridge period could be measured on the "
+                            "finger, and no input_ppi or fixed_scale gives the scale)")
+    scale, scale_source = scale_for(cfg, period)
     t4 = time.perf_counter()
     timings["period"] = t4 - t3
 
@@ -670,7 +692,30 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
         yaw_deg=float(axis.yaw_deg), input_ridge_period_px=float(period), input_mask=mask,
         disk_centre_xy=(float(centre_p[0]), float(centre_p[1])),
         disk_radius_px=float(radius * scale), tip_xy=axis.tip_xy,
-        tip_evidence=axis.evidence, timings=timings)
+        tip_evidence=axis.evidence, scale_source=scale_source, timings=timings,
+        quality=_finger_quality(enh_p, mask_p, period * scale))
+
+
+def _finger_quality(image: np.ndarray, mask: np.ndarray, period_px: float):
+    """The ridge quality (``quality.assess_ridges``) of the preprocessed finger; raises
+    NoFingerError when it holds no finger (weak ridges are not refused: they are reported)."""
+    from .quality import assess_ridges
+
+    q = assess_ridges(image, mask, period_px)
+    if not q.finger:
+        raise NoFingerError(f"no fingerprint ridge pattern found: {q.reason}")
+    return q
+
+
+def scale_for(cfg: PreprocessConfig, input_ridge_period_px: float) -> tuple[float, str]:
+    """(preprocessed px per input px, where it came from): ``"ppi"`` from ``cfg.input_ppi``
+    (0.05 mm per preprocessed px exactly), ``"fixed scale"`` from ``cfg.fixed_scale``, else
+    ``"ridge period"``: the period rule, ``target_ridge_period_px / input_ridge_period_px``."""
+    if cfg.input_ppi is not None:
+        return scale_from_ppi(cfg.input_ppi), "ppi"
+    if cfg.fixed_scale is not None:
+        return float(cfg.fixed_scale), "fixed scale"
+    return float(cfg.target_ridge_period_px / input_ridge_period_px), "ridge period"
 
 
 def _scaled_axis(axis: FingerAxis, fx: float, fy: float) -> FingerAxis:

@@ -43,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="roll of the rotate methods: the rig's known camera angles (front 0, "
                              "right +45, left -45 deg; the paper's protocol) or estimated from "
                              "each reconstructed shape (default: rig)")
+    parser.add_argument("--rig", default=None, metavar="NAME|FILE",
+                        help="ds1: the rig profile that scales the photos (default: the bundled ds1)")
+    parser.add_argument("--ppi-rule", action="store_true",
+                        help="ds1: no rig, the ridge-period rule scales each photo")
 
 
 def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "rig"):
@@ -64,6 +68,8 @@ def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from ..errors import ConfigError
     from ..evaluation import report as rp
     from ..evaluation import verification as v
@@ -90,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
                                                      "impostor": int(i.size)})
             return 0
         if args.protocol == "ds1":
-            src = _source(args.source, v.DS1_SIRE_SCALE, args.weights, args.roll)
+            if args.source != "pipeline":
+                raise ConfigError("eval-match ds1 runs the pipeline source only (no ground truth)")
+            src = _source(args.source, 1.0, args.weights, args.roll)
+            src = dataclasses.replace(src, pose_roll=None, rig=None if args.ppi_rule else (args.rig or "ds1"))
             res = v.ds1_experiment(src, args.data or v.DS1_ROOT, methods or v.MATCHING_METHODS, runner)
             tables.append(("ds1", res.table, None))
             print(rp.ds1_markdown(res))

@@ -39,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--roll", choices=("rig", "estimated"), default="rig",
                         help="roll of the rotate methods on the UNSW-like set: the rig's known "
                              "camera angles (the paper's protocol) or estimated from each shape")
+    parser.add_argument("--synthetic-scale", choices=("true-ppi", "period-rule"), default="true-ppi",
+                        help="scale of the synthetic photos: their camera's true ppi (as a rig "
+                             "knows it; default) or the ridge-period rule")
+    parser.add_argument("--ds1-full", type=Path, default=None,
+                        help="ds1 folder with the full-size photos (default ../shared/data/ds1 "
+                             "when present)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         if n is not None and n < 2:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 2, got {n}")
     kw = dict(workers=args.workers, scheduler=args.scheduler, data_dir=args.data, weights=args.weights,
-              skip=skip, roll=args.roll,
+              skip=skip, roll=args.roll, synthetic_scale=args.synthetic_scale, ds1_full=args.ds1_full,
               command_line="finger3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if args.sources is not None:
         kw["sources"] = tuple(x for x in args.sources.split(",") if x)

@@ -43,6 +43,16 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                         help="roll of the finger about its axis for the rotate methods (deg, + = the "
                              "camera sees more of the finger's right side, e.g. a rig's +45 deg side "
                              "camera); default: estimated from the reconstructed shape")
+    scale = parser.add_argument_group("physical scale (default: the ridge-period rule, which "
+                                      "copies the finger's own period spread, about 7%%, into the scale)")
+    scale.add_argument("--ppi", type=float, default=None, metavar="N",
+                       help="pixels per inch on the finger in the photo (the camera's sampling)")
+    scale.add_argument("--rig", default=None, metavar="NAME|FILE",
+                       help="a capture rig's profile: a bundled name (ds1) or a JSON file; gives "
+                            "each view's ppi, roll and tip direction")
+    scale.add_argument("--view", default=None, metavar="NAME",
+                       help="the rig's view the photo is from (name or index; default: read from "
+                            "the file name by the rig's view_pattern)")
     parser.add_argument("--no-mesh", action="store_true", help="do not write mesh.ply / mesh.glb")
     parser.add_argument("--no-minutiae", action="store_true", help="do not extract NBIS minutiae")
     parser.add_argument("--no-nfiq2", action="store_true", help="do not compute NFIQ2 quality")
@@ -71,11 +81,28 @@ def config_from_args(args: argparse.Namespace) -> PipelineConfig:
             raise ConfigError(f"--max-megapixels must be > 0, got {args.max_megapixels:g}")
         cfg = dataclasses.replace(cfg, preprocess=dataclasses.replace(cfg.preprocess,
                                                                      max_megapixels=args.max_megapixels))
+    if getattr(args, "ppi", None) is not None:
+        if getattr(args, "rig", None):
+            raise ConfigError("give --ppi or --rig, not both")
+        if not 25.0 <= args.ppi <= 20000.0:
+            raise ConfigError(f"--ppi must be between 25 and 20000, got {args.ppi:g}")
+        cfg = dataclasses.replace(cfg, preprocess=dataclasses.replace(cfg.preprocess, input_ppi=args.ppi))
     if args.roll is not None:
         if not -90.0 < args.roll < 90.0:
             raise ConfigError(f"--roll must be between -90 and 90 deg, got {args.roll:g}")
         cfg = dataclasses.replace(cfg, unwarp=dataclasses.replace(cfg.unwarp, roll_deg=args.roll))
     return cfg
+
+
+def rig_from_args(args: argparse.Namespace):
+    """(rig, view) from ``--rig`` / ``--view`` (rig None when not given; --view needs --rig)."""
+    if getattr(args, "view", None) is not None and not getattr(args, "rig", None):
+        raise ConfigError("--view needs --rig (e.g. --rig ds1 --view front)")
+    if not getattr(args, "rig", None):
+        return None, None
+    from ..rig import load_rig
+
+    return load_rig(args.rig), args.view
 
 
 def export_options_from_args(args: argparse.Namespace):
@@ -122,15 +149,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
-def process_image(image: Path | str, out_dir: Path, config: PipelineConfig, options) -> dict:
+def process_image(image: Path | str, out_dir: Path, config: PipelineConfig, options,
+                  rig=None, view: str | None = None) -> dict:
     """Reconstruct ``image`` and write its outputs into ``out_dir``; return the report.
 
     The one place where a single image is processed (``run`` and each ``batch`` task call it).
+    ``rig`` / ``view`` as for :func:`finger3d.reconstruct`.
     """
     from ..export import export_reconstruction
     from ..pipeline import reconstruct
 
-    rec = reconstruct(image, config)
+    rec = reconstruct(image, config, rig=rig, view=view)
     return export_reconstruction(rec, out_dir, options)
 
 
@@ -140,10 +169,11 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     config = config_from_args(args)
+    rig, view = rig_from_args(args)
     options = export_options_from_args(args)
     out = check_writable_dir(args.out)
     try:
-        report = process_image(args.image, out, config, options)
+        report = process_image(args.image, out, config, options, rig=rig, view=view)
     except Finger3DError as err:
         if not isinstance(err, OutputError):
             write_errors(out, [error_record(str(args.image), err)], append=True)
@@ -151,6 +181,13 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         t = report["timings_s"]
         stages = ", ".join(f"{k} {v:.3f}" for k, v in t.items())
+        sc = report["scale"]
+        print(f"{args.image}: scale from {sc['source']} ({sc['input_ppi']:.0f} ppi on the finger, "
+              f"ridge period {sc['ridge_period_mm']:.3f} mm); prints at 500 ppi", file=sys.stdout)
+        rq = report["quality"].get("ridges") or {}
+        if rq:
+            print(f"{args.image}: ridge quality {rq['score']:.2f}"
+                  + (f" (weak: {rq['warning']})" if rq["weak"] else ""), file=sys.stdout)
         print(f"{args.image}: wrote {len(report['files'])} files to {out} "
               f"in {time.perf_counter() - t0:.2f} s ({stages})", file=sys.stdout)
     return 0

@@ -209,6 +209,16 @@ def ds1_markdown(res) -> str:
     return "\n".join(lines)
 
 
+def ds1_sets(full: Path | None = None) -> list[tuple[str, Path]]:
+    """(label, folder) of the ds1 sets to report: the data set's full-size photos (``full``, or
+    ../shared/data/ds1 beside the project when present) and the shipped half-size copies."""
+    from .verification import DS1_ROOT
+
+    full = full if full is not None else DS1_ROOT.parents[2].parent / "shared" / "data" / "ds1"
+    out = [("full size", Path(full))] if (Path(full) / "raw").is_dir() else []
+    return out + [("half size", DS1_ROOT)]
+
+
 # ---------------------------------------------------------------------------- the report
 @dataclass
 class ReportConfig:
@@ -234,6 +244,10 @@ class ReportConfig:
     budget_s: float = 1200.0         # the run-time goal of the default size (issue 7), s
     roll: str = "rig"                # rotate methods: "rig" (known +-45 deg, paper) | "estimated"
     synth_config: Any = None         # finger3d.synth.SynthConfig of the sets (None: defaults)
+    synthetic_scale: str = "true-ppi"  # synthetic photos: "true-ppi" (the camera's, as a rig
+                                     # knows it) | "period-rule"; contact prints stay 500 ppi
+    ds1_full: Path | None = None     # the ds1 set with full-size photos (None: ../shared/data/ds1
+                                     # when present); the shipped half-size copies always run
 
     @classmethod
     def full_size(cls, out: Path, **kw) -> "ReportConfig":
@@ -440,11 +454,12 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
     pose_roll = V.POSE_ROLL_DEG if cfg.roll == "rig" else None
     if "pipeline" in cfg.sources:
         if ok_pipe:
-            sources["pipeline"] = V.PipelineSource(config=pcfg if cfg.weights else None, pose_roll=pose_roll)
+            sources["pipeline"] = V.PipelineSource(config=pcfg if cfg.weights else None, pose_roll=pose_roll,
+                                                   true_ppi=cfg.synthetic_scale == "true-ppi")
         else:
             log(f"pipeline unavailable ({why}); its rows are skipped")
     if "oracle" in cfg.sources:
-        sources["oracle"] = V.OracleSource(pose_roll=pose_roll)
+        sources["oracle"] = V.OracleSource(pose_roll=pose_roll, true_ppi=cfg.synthetic_scale == "true-ppi")
 
     runner = V.Runner(cfg.workers, cfg.scheduler, pipeline_config=pcfg)
     clock = StageClock(runner)
@@ -729,27 +744,32 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
             if "pipeline" in sources:
                 t0 = clock.start()
                 methods = V.MATCHING_METHODS + ("cylindrical",)
-                res = V.ds1_experiment(V.PipelineSource(config=pcfg if cfg.weights else None,
-                                                        contact_scale=V.DS1_SIRE_SCALE), V.DS1_ROOT, methods, runner)
-                V.save_scores(out / "ds1_scores.csv", res.table)
-                P.write_pairs(pairs_dir / "ds1.csv", res.pairs)
-                numbers["ds1"] = {"eer": res.table.as_dict(), "median_genuine": res.median_genuine,
-                                  "impostor": res.impostor, "errors": res.templates.errors}
-                s.add(f"{len({p.probe for p in res.pairs})} raw views (views 0 front, 1 and 2 sides; "
-                      f"capture 1, downsampled by 2 in assets) of 9 fingers vs the SIRE print of capture 2 "
-                      f"of every finger, SIRE prints resized by 10/9.1 once for the set. Pair list: "
-                      f"`pairs/ds1.csv`; scores `ds1_scores.csv`; alone: `finger3d eval-match ds1 --methods "
-                      f"{','.join(methods)}`. Failed samples (score 0): {len(res.templates.errors)}.", "",
-                      ds1_markdown(res), "")
-                up = {c: res.median_genuine["all"][c] > res.median_genuine["all"]["raw"]
-                      for c in res.table.columns if c != "raw"}
-                s.add("Unwarping raises the median genuine score over raw: " +
-                      ", ".join(f"{c}: {'yes' if v else 'NO'}" for c, v in up.items()), "")
-                checks.append(Check("ds1: unwarp raises the median genuine score over raw (all views)",
-                                    "pipeline (network)", f"raw {res.median_genuine['all']['raw']:.1f}, unwarp "
-                                    f"{res.median_genuine['all']['unwarp']:.1f}", up.get("unwarp")))
-                paths = plot_roc_det(res.table, "all", figs / "ds1_all")
-                _fig(s, paths, out, "ROC and DET, real ds1, all views")
+                numbers["ds1"] = {}
+                s.add("Each raw view (0 front, 1 and 2 sides; capture 1) of 9 fingers against the device "
+                      "print of capture 2 of every finger, the device prints as they are (500 ppi, "
+                      "nothing rescaled). Scale: the bundled ds1 rig profile (fitted on these same "
+                      "subjects: `python tools/ds1_eval.py --scale loso` gives leave-one-subject-out) "
+                      "or the ridge-period rule. Alone: `python tools/ds1_eval.py --ds1 DIR --scale "
+                      "rig|period`.", "")
+                for size, root in ds1_sets(cfg.ds1_full):
+                    for scale, rig in (("rig", "ds1"), ("period rule", None)):
+                        key = f"{size}, {scale}"
+                        res = V.ds1_experiment(V.PipelineSource(config=pcfg if cfg.weights else None,
+                                                                rig=rig), root, methods, runner)
+                        tag = key.replace(", ", "_").replace(" ", "-")
+                        V.save_scores(out / f"ds1_scores_{tag}.csv", res.table)
+                        P.write_pairs(pairs_dir / "ds1.csv", res.pairs)
+                        numbers["ds1"][key] = {"eer": res.table.as_dict(), "median_genuine": res.median_genuine,
+                                               "impostor": res.impostor, "errors": res.templates.errors}
+                        s.add(f"### {key} (`{root}`; scores `ds1_scores_{tag}.csv`, failed samples: "
+                              f"{len(res.templates.errors)})", "", ds1_markdown(res), "")
+                        if scale == "rig":
+                            up = res.median_genuine["view 0"]
+                            checks.append(Check(f"ds1 {size}, rig: every unwarp >= raw on view 0",
+                                                "pipeline (network)", ", ".join(f"{c} {v:.1f}" for c, v in up.items()),
+                                                all(v >= up["raw"] for v in up.values())))
+                            paths = plot_roc_det(res.table, "all", figs / f"ds1_all_{tag}")
+                            _fig(s, paths, out, f"ROC and DET, real ds1, all views, {key}")
                 clock.stop("real ds1", t0)
             else:
                 s.add(f"Not run: the pipeline is unavailable here ({why}). The ds1 photos have no "

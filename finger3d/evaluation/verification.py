@@ -96,6 +96,18 @@ def contact_print(sample: Sample, scale: float = 1.0, device_clahe_clip: float |
     return PrintOut(img, mask, 0.0)
 
 
+def with_true_ppi(config: Any, sample: Sample) -> Any:
+    """``config`` with the synthetic camera's true ppi at the pad (the truth's
+    ``meta['ppi_at_pad']``) as ``input_ppi``: the rows of a rig that knows its scale."""
+    from ..config import PipelineConfig
+
+    if not sample.truth:
+        raise ValueError(f"{sample.key}: the true ppi needs ground truth")
+    ppi = float(load_truth(sample.truth).meta["ppi_at_pad"])
+    config = config or PipelineConfig()
+    return dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess, input_ppi=ppi))
+
+
 def with_pose_roll(config: Any, sample: Sample, pose_roll: Mapping[str, float] | None) -> Any:
     """The pipeline config for ``sample``: the roll of its pose (``pose_roll[sample.view]``, deg)
     fixed for the rotate methods when given (a rig's known camera angles, as the paper used for
@@ -137,7 +149,8 @@ class RigBySubject:
 class PipelineSource:
     """Prints from the project's pipeline: ``finger3d.reconstruct(image, config).unwarp(m)``.
 
-    ``contact_scale`` resizes contact prints (1.0: already 500 ppi, synthetic; 10/9.1 for ds1).
+    ``contact_scale`` resizes contact prints (1.0: already 500 ppi, synthetic and the ds1
+    device prints); ``rig`` gives the photos their physical scale.
     """
 
     config: Any = None
@@ -146,6 +159,7 @@ class PipelineSource:
     pose_roll: Mapping[str, float] | None = None
     rig: Any = None          # a finger3d.rig.Rig (each photo's scale, tip, roll by its view), or
                              # a callable sample -> Rig (e.g. RigBySubject, leave-one-subject-out)
+    true_ppi: bool = False   # synthetic: scale each photo by its camera's true ppi at the pad
 
     def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
         if sample.kind == "contact":
@@ -154,6 +168,8 @@ class PipelineSource:
         import finger3d
 
         config = with_pose_roll(self.config, sample, self.pose_roll)
+        if self.true_ppi:
+            config = with_true_ppi(config, sample)
         rig = self.rig(sample) if callable(self.rig) else self.rig
         rec = finger3d.reconstruct(sample.image, config, rig=rig, view=sample.view if rig else None)
         return {m: _timed(lambda: rec.unwarp(m)) for m in methods}
@@ -170,6 +186,7 @@ class OracleSource:
     contact_scale: float = 1.0
     label: str = "oracle (true shape)"
     pose_roll: Mapping[str, float] | None = None
+    true_ppi: bool = False   # scale each photo by its camera's true ppi at the pad
 
     def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
         if sample.kind == "contact":
@@ -184,6 +201,8 @@ class OracleSource:
         if not sample.truth:
             raise ValueError(f"{sample.key}: the oracle needs ground truth")
         cfg = with_pose_roll(self.config, sample, self.pose_roll) or PipelineConfig()
+        if self.true_ppi:
+            cfg = with_true_ppi(cfg, sample)
         prep = preprocess(read_image(sample.image), cfg.preprocess)
         tp = truth_to_preprocessed(load_truth(sample.truth), prep)
         mask = tp["valid"] if "valid" in tp else (tp["mask"] & prep.mask)
