@@ -12,6 +12,7 @@ from PIL import Image
 
 import finger3d
 from finger3d.config import NetworkConfig, PipelineConfig
+from finger3d.quality import WeakRidgesWarning
 from finger3d.errors import Finger3DError
 from pipeline_helpers import needs_stages, untrained_weights
 
@@ -55,6 +56,9 @@ def _check(call) -> str:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # a warning would print more than one line
+            # ... except the weak-ridge warning: an intended outcome (the run goes on and the
+            # result carries the figure, finger3d.quality), not a failure
+            warnings.simplefilter("ignore", WeakRidgesWarning)
             call()
     except Finger3DError as err:
         msg = str(err)
