@@ -30,7 +30,9 @@ DS1_MAGNIFICATION = 2 * 0.58      # device-print px per ds1 view-0 px (rig, fitt
 # across the ridges 8.9 px (median), Fourier 8.6 px; no estimator reads 9.1 there. The
 # reference is therefore 2 x 0.58 x 10 / 8.9 = 1.30 (see README "Results").
 DS1_SIRE_DISK_PERIOD_PX = 8.9
-DS1_NOMINAL_SCALE = DS1_MAGNIFICATION * 10.0 / DS1_SIRE_DISK_PERIOD_PX
+# The period rule's target (preprocessed px): the mean period of 500 ppi contact prints, 9.04
+TARGET = PreprocessConfig().target_ridge_period_px
+DS1_NOMINAL_SCALE = DS1_MAGNIFICATION * TARGET / DS1_SIRE_DISK_PERIOD_PX
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -88,7 +90,7 @@ def disk_in_input(p: Preprocessed) -> tuple[float, float, float]:
 def test_made_up_finger_scale_yaw_tip(yaw):
     img = made_up_finger(yaw, period=8.0)
     p = preprocess(img, PreprocessConfig())
-    assert abs(p.scale / (10.0 / 8.0) - 1) < 0.03
+    assert abs(p.scale / (TARGET / 8.0) - 1) < 0.03
     assert abs(wrap180(p.yaw_deg - yaw)) < 1.0
     # the true tip direction maps to "up" and the true tip point to the top of the output mask
     a = np.radians(yaw)
@@ -115,7 +117,7 @@ def test_made_up_finger_period_methods(method, period):
     assert abs(p.input_ridge_period_px / period - 1) < 0.03
     # the output frame has the target period
     out = ridges.mean_ridge_period(p.grey, p.mask, region=(*p.disk_centre_xy, p.disk_radius_px))
-    assert abs(out / 10.0 - 1) < 0.04
+    assert abs(out / TARGET - 1) < 0.04
 
 
 def test_tip_from_shape_when_no_end_is_cut():
@@ -216,7 +218,7 @@ def test_bad_config(bad):
 def test_uint8_input_accepted():
     img = made_up_finger(10.0)
     p = preprocess((img * 255).astype(np.uint8))
-    assert abs(p.scale / 1.25 - 1) < 0.03
+    assert abs(p.scale / (TARGET / 8.0) - 1) < 0.03
 
 
 # --------------------------------------------------------------------------------- ds1 (real)
@@ -244,8 +246,8 @@ def ds1_results():
         name = f.name[:-len("_1_0.png")]
         img = read_image(f)
         p = preprocess(img, PreprocessConfig())
-        sire_scale = DS1_MAGNIFICATION * 10.0 / _sire_period(name, "fourier")
-        acf_scale = 10.0 / ridges.autocorrelation_period(img, p.input_mask, region=disk_in_input(p))
+        sire_scale = DS1_MAGNIFICATION * TARGET / _sire_period(name, "fourier")
+        acf_scale = TARGET / ridges.autocorrelation_period(img, p.input_mask, region=disk_in_input(p))
         out[name] = (p, sire_scale, acf_scale)
     print(f"\nds1 view 0: scale, vs nominal {DS1_NOMINAL_SCALE:.3f}, vs SIRE-derived, vs the "
           "autocorrelation of the same disk, yaw, output axis tilt, tip on top, ms")
@@ -364,8 +366,8 @@ def synth_results():
         cx, cy, rad = disk_in_input(p)
         yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
         disk = ((xx - cx) ** 2 + (yy - cy) ** 2 <= rad ** 2) & mask & np.isfinite(period)
-        s_disk = 10.0 / float(np.mean(period[disk]))
-        s_finger = meta["mm_per_px_at_pad"] * 10.0 / meta["mean_period_mm"]
+        s_disk = TARGET / float(np.mean(period[disk]))
+        s_finger = meta["mm_per_px_at_pad"] * TARGET / meta["mean_period_mm"]
         pose = meta["pose"]
         yaw_true = TIP_ANGLES_DEG[pose["tip_direction"]] + pose["yaw_deg"]
         e_yaw = wrap180(p.yaw_deg - yaw_true)
@@ -403,7 +405,7 @@ def test_synthetic_scale_every_period_method(method):
         cx, cy, rad = disk_in_input(p)
         yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
         disk = ((xx - cx) ** 2 + (yy - cy) ** 2 <= rad ** 2) & mask & np.isfinite(period)
-        errs.append(p.scale * float(np.mean(period[disk])) / 10.0 - 1)
+        errs.append(p.scale * float(np.mean(period[disk])) / TARGET - 1)
     print(f"\n{method}: scale error vs truth, %:", np.round(100 * np.array(errs), 1))
     assert np.all(np.abs(errs) < 0.05), errs
 
