@@ -67,6 +67,18 @@ def _chosen_command(argv: list[str]) -> str | None:
     return None
 
 
+def _one_line_warnings(command: str) -> None:
+    """Show warnings (weak ridges, a runtime fallback) as one line each on stderr:
+    ``finger3d COMMAND: warning: MESSAGE``, without Python's source-line echo."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        print(f"finger3d {command}: warning: {text}", file=file or sys.stderr)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     only = _chosen_command(argv)
@@ -77,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    _one_line_warnings(args.command)
     try:
         return int(args._run(args) or 0)
     except Finger3DError as err:
