@@ -36,19 +36,54 @@ def pipeline_note() -> str | None:
     return None if path.is_file() else f"network weights missing ({path}): runs will fail"
 
 
-def reconstruct(image: np.ndarray, config: PipelineConfig, name: str | None = None):
-    """``finger3d.reconstruct(image, config)``, with ``name`` recorded as the result's source."""
+def reconstruct(source, config: PipelineConfig, scale, previous=None):
+    """The reconstruction of ``source.image`` with ``config`` at the scale ``scale``
+    (:class:`app.scale.ScaleChoice`).
+
+    A rig goes through ``finger3d.reconstruct(image, config, rig=..., view=...)`` (so the result
+    says "rig ds1, view front" as its scale source); ``previous`` (a Reconstruction of the same
+    photo at the same scale) is re-used through ``previous.rerun(config)``, which re-runs only
+    the stages downstream of the first change.
+    """
     from finger3d.pipeline import reconstruct as run
 
-    rec = run(image, config)
-    if name is not None:
-        rec.source = name
+    from . import scale as scale_mod
+
+    if previous is not None:
+        return previous.rerun(scale_mod.apply(scale, config, source.image.shape[:2]))
+    if scale.mode == "rig":
+        rec = run(source.image, config, rig=scale_mod.rig(scale.rig), view=scale.view)
+    else:
+        rec = run(source.image, scale_mod.apply(scale, config, source.image.shape[:2]))
+    rec.source = source.sample.label
     return rec
 
 
-def rerun(previous, config: PipelineConfig):
-    """``previous.rerun(config)``: re-runs only the stages downstream of the first change."""
-    return previous.rerun(config)
+def heatmaps(rec, methods: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The ground-truth-free heatmaps of ``rec`` (``finger3d.evaluation.heatmaps``), the
+    per-print ones for ``methods``; {} when that module is missing."""
+    hm = _optional("finger3d.evaluation.heatmaps")
+    if hm is None:
+        return {}
+    try:
+        return hm.reconstruction_heatmaps(rec, methods)
+    except Exception as exc:  # noqa: BLE001 - a diagnostic map must not break the run
+        log.warning("heatmaps failed: %s", exc)
+        return {}
+
+
+def heatmap_registry() -> dict:
+    """``finger3d.evaluation.heatmaps.HEATMAPS`` (name -> Heatmap with its one-line meaning)."""
+    hm = _optional("finger3d.evaluation.heatmaps")
+    return {} if hm is None else dict(hm.HEATMAPS)
+
+
+def scale_of(rec) -> tuple[str, float | None, float | None]:
+    """(scale source, input ppi, mean ridge period mm) of a reconstruction."""
+    def num(name: str) -> float | None:
+        value = getattr(rec, name, None)
+        return None if value is None or not np.isfinite(value) else float(value)
+    return str(getattr(rec, "scale_source", "ridge period")), num("input_ppi"), num("ridge_period_mm")
 
 
 def yaw_of(rec) -> float | None:

@@ -14,7 +14,8 @@ from .results import Result
 
 
 class ResultCache:
-    """Thread-safe LRU of finished :class:`Result` objects keyed by (sample, config, methods)."""
+    """Thread-safe LRU of finished :class:`Result` objects keyed by (sample, config, methods,
+    extra)."""
 
     def __init__(self, size: int = 8) -> None:
         self.size = size
@@ -22,9 +23,10 @@ class ResultCache:
         self._lock = threading.Lock()
 
     @staticmethod
-    def key(result_or_sample, config, methods: tuple[str, ...]) -> Hashable:
+    def key(result_or_sample, config, methods: tuple[str, ...], extra: Hashable = ()) -> Hashable:
+        """``extra``: whatever else the result depends on (the scale, the reference print)."""
         sample = getattr(getattr(result_or_sample, "source", None), "sample", result_or_sample)
-        return (str(sample.image), sample.kind, config, tuple(methods))
+        return (str(sample.image), sample.kind, config, tuple(methods), extra)
 
     def get(self, key: Hashable) -> Result | None:
         with self._lock:

@@ -17,6 +17,7 @@ import numpy as np
 from finger3d.io import encode_png
 from finger3d.units import PRINT_PPI
 
+from . import adapter
 from .results import Result, rmse
 
 DOWNLOADS = {
@@ -85,9 +86,16 @@ def report(result: Result) -> dict:
         "parameters": dataclasses.asdict(result.config),
         "timings_s": result.timings,
         "yaw_deg": getattr(getattr(result.rec, "prep", None), "yaw_deg", None),
+        "scale": dict(zip(("source", "input_ppi", "ridge_period_mm"), adapter.scale_of(result.rec)),
+                      print_ppi=PRINT_PPI),
+        "reference": None if result.reference is None else {
+            "label": result.reference.label, "ppi": result.reference.ppi},
         "unwarps": {m: {"seconds": c.seconds, "period_spread": c.spread, "nbis_score": c.score,
                         "minutiae": None if c.minutiae is None else int(len(c.minutiae)),
                         "position_rmse_mm": None if c.position_error is None else rmse(c.position_error),
+                        "comparison": (c.outcome.comparison.summary()
+                                       if c.outcome is not None and c.outcome.comparison is not None
+                                       else None),
                         "error": c.error}
                     for m, c in result.unwarps.items()},
         "truth_errors": {k: {"rmse": e.rmse, "unit": e.unit} for k, e in result.errors.items()},

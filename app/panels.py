@@ -71,11 +71,19 @@ def preprocessed_picture(result: Result) -> np.ndarray:
     return imaging.fit_width(rgb, MAX_PANEL_PX)
 
 
+def scale_text(rec) -> str:
+    """Where the scale came from, the photo's ppi and the measured ridge period."""
+    source, ppi, period = adapter.scale_of(rec)
+    return (f"scale: {source}" + (f", {ppi:.0f} ppi on the finger" if ppi else "")
+            + (f"; ridge period {period:.3f} mm" if period else ""))
+
+
 def maps_html(result: Result, columns: int = 2) -> str:
     """Input, preprocessed, orientation, period, gradient and depth panels (rendered once)."""
     key = f"maps{columns}"
     if key not in result.html:
-        result.html[key] = _maps_html(result, columns)
+        result.html[key] = (f'<div data-panel="maps" data-run="{result.run}">'
+                            f"{_maps_html(result, columns)}</div>")
     return result.html[key]
 
 
@@ -88,9 +96,9 @@ def _maps_html(result: Result, columns: int) -> str:
         figure("input", input_picture(result), "input photo",
                (f"{result.source.image.shape[1]}x{result.source.image.shape[0]} px; "
                 "green: segmentation",)),
-        figure("preprocessed", preprocessed_picture(result), "preprocessed (upright, 10 px period)",
-               (f"{yaw_txt}; red: central period disk"
-                + (f" r={disk[1]:.0f} px" if disk else ""),)),
+        figure("preprocessed", preprocessed_picture(result), "preprocessed (upright, 0.05 mm per px)",
+               (f"{yaw_txt}; red: central period disk" + (f" r={disk[1]:.0f} px" if disk else ""),
+                scale_text(rec))),
         figure("orientation", _map_picture(rec.orientation, "twilight", "deg", vrange=(0.0, 180.0)),
                "ridge orientation", ("deg from +x, CCW on screen",)),
         figure("period", _map_picture(rec.period, "viridis", "px"), "ridge period",
@@ -150,42 +158,82 @@ def _fmt_optional(value, fmt: str, missing: str = "n/a") -> str:
     return missing if value is None or (isinstance(value, float) and math.isnan(value)) else fmt.format(value)
 
 
-def unwarps_html(result: Result | None, methods: tuple[str, ...], columns: int, minutiae: bool,
-                 has_reference: bool) -> str:
-    """The unwarped prints side by side, each with time, period spread and NBIS score."""
-    return grid(unwarp_cells(result, methods, minutiae, has_reference), columns)
+PRINT_BOX_PX = 300  # height of a print's picture box: the grid keeps its size while it fills
 
 
-def unwarp_rows(result: Result | None, methods: tuple[str, ...], columns: int, minutiae: bool,
-                has_reference: bool) -> list[str]:
-    """The same as :func:`unwarps_html`, one HTML string per row (rows update separately)."""
-    cells = unwarp_cells(result, methods, minutiae, has_reference)
-    return [grid(cells[i:i + columns], columns) for i in range(0, len(cells), columns)]
+def _cell(method: str, run: int, state: str, body: str, lines: tuple[str, ...] = ()) -> str:
+    """One print's cell: ``state`` is "ready", "busy" (being computed), "pending" or "failed"."""
+    title = UNWARP_TITLES.get(method, method)
+    cap = "".join(f"<div>{html.escape(t)}</div>" for t in lines)
+    return (f'<figure data-panel="unwarp-{html.escape(method)}" data-run="{run}" data-state="{state}" '
+            f'style="margin:0;min-width:0">'
+            f'<div style="height:{PRINT_BOX_PX}px;display:flex;align-items:center;justify-content:center;'
+            f'border:1px solid #ddd;background:#fff">{body}</div>'
+            f'<figcaption style="font-size:12px;line-height:1.3"><b>{html.escape(title)}</b>{cap}'
+            f'</figcaption></figure>')
 
 
-def unwarp_cells(result: Result | None, methods: tuple[str, ...], minutiae: bool,
-                 has_reference: bool) -> list[str]:
-    """One captioned print (or a placeholder) per method."""
+def _placeholder(text: str, colour: str = "#888") -> str:
+    return f'<div style="color:{colour};font-size:13px;padding:8px;text-align:center">{html.escape(text)}</div>'
+
+
+def unwarp_cells(result: Result | None, methods: tuple[str, ...], minutiae: bool) -> list[str]:
+    """One captioned print per method: the picture, or a busy mark / placeholder, each cell
+    tagged with the run that made it (``data-run``) and its state (``data-state``)."""
     cells = []
+    run = result.run if result is not None else 0
+    source = adapter.scale_of(result.rec)[0] if result is not None else ""
     for method in methods:
-        title = UNWARP_TITLES.get(method, method)
         card = result.unwarps.get(method) if result is not None else None
         if card is None:
-            cells.append(f'<div data-panel="unwarp-{method}" style="color:#888;padding:20px;'
-                         f'border:1px dashed #ccc">{html.escape(title)}: computing…</div>')
+            busy = result is not None and method in result.busy
+            cells.append(_cell(method, run, "busy" if busy else "pending",
+                               _placeholder("⏳ computing…" if busy else "waiting…",
+                                            "#a15c00" if busy else "#888")))
             continue
         if card.image is None:
-            cells.append(f'<div data-panel="unwarp-{method}" style="color:#b00;padding:8px">'
-                         f'{html.escape(title)} failed: {html.escape(card.error or "")}</div>')
+            cells.append(_cell(method, run, "failed", _placeholder(f"failed: {card.error or ''}", "#b00")))
             continue
-        score = (_fmt_optional(card.score, "NBIS {} vs reference") if has_reference
-                 else "no reference print")
-        lines = (f"{card.seconds:.2f} s; period spread {_fmt_optional(card.spread, '{:.3f}')}",
-                 score + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
         if minutiae not in card.pictures:
             card.pictures[minutiae] = imaging.data_uri(unwarp_picture(card, minutiae))
-        cells.append(figure(f"unwarp-{method}", card.pictures[minutiae], title, lines))
+        img = (f'<img alt="{html.escape(UNWARP_TITLES.get(method, method))}" src="{card.pictures[minutiae]}" '
+               f'style="max-width:100%;max-height:100%;object-fit:contain"/>')
+        lines = (f"500 ppi; scale: {source}",
+                 f"{card.seconds:.2f} s; period spread {_fmt_optional(card.spread, '{:.3f}', '…')}"
+                 + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
+        cells.append(_cell(method, run, "ready", img, lines))
     return cells
+
+
+def unwarps_html(result: Result | None, methods: tuple[str, ...], minutiae: bool,
+                 columns: int | None = None) -> str:
+    """The prints of ``methods`` side by side (one row unless ``columns`` says otherwise)."""
+    return grid(unwarp_cells(result, methods, minutiae), columns or max(1, len(methods)))
+
+
+def score_line(card: UnwarpCard | None, result: Result | None) -> str:
+    """One print's figures against the reference: NBIS score, residual RMS and p90 (mm)."""
+    if result is None or result.reference is None:
+        return "no reference print"
+    if card is None or card.image is None:
+        return ""
+    out = card.outcome
+    if out is None:
+        return "comparing with the reference…"
+    if out.comparison is None:
+        return f"comparison failed: {out.error}"
+    c = out.comparison
+    return (f"NBIS {c.score}; residual RMS {_fmt_optional(c.residual_rms_mm, '{:.3f}')} mm, "
+            f"p90 {_fmt_optional(c.residual_p90_mm, '{:.3f}')} mm ({c.n_pairs} pairs)")
+
+
+def scores_html(result: Result | None, methods: tuple[str, ...]) -> str:
+    """A row of score lines aligned under the prints of :func:`unwarps_html`."""
+    run = result.run if result is not None else 0
+    cells = [f'<div data-panel="score-{html.escape(m)}" data-run="{run}" style="font-size:12px;'
+             f'line-height:1.3;color:#113">{html.escape(score_line(result.unwarps.get(m) if result else None, result))}</div>'
+             for m in methods]
+    return grid(cells, max(1, len(methods)))
 
 
 def timings_html(result: Result) -> str:

@@ -1,12 +1,15 @@
 """One run of the pipeline for one client, and everything the panels show about it.
 
-``run_job`` is executed on the worker pool: it calls the pipeline through :mod:`app.adapter`,
-then the unwarps one by one (fast ones first), reporting progress after each step, and stops
-early when the job has been superseded by a newer one.
+``run_job`` is executed on the worker pool. It pushes each result as soon as it exists
+(:data:`STAGES`): the maps and the mesh, the cheap unwarps, the rotate methods, the
+non-parametric unwarp, the ground-truth-free heatmaps, the prints' figures (minutiae, period
+spread) and the comparisons with the reference print. Before every stage it asks
+``cancelled()``: a newer change stops the stages of an older run that have not started.
 """
 from __future__ import annotations
 
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -16,7 +19,14 @@ from finger3d.config import PipelineConfig
 from finger3d.units import PRINT_PIXEL_MM
 
 from . import adapter
+from .reference import ComparisonOutcome, ReferencePrint, compare
 from .samples import Sample
+from .scale import ScaleChoice
+
+#: the print stages in the order they run; the non-parametric one (slowest) last
+PRINT_STAGES = (("raw", "cylindrical", "ellipsoidal"), ("rotate", "rotate+unwarp"), ("nonparametric",))
+#: the four prints the product names (compared first)
+NAMED = ("raw", "cylindrical", "ellipsoidal", "nonparametric")
 
 
 @dataclass
@@ -26,8 +36,7 @@ class Source:
     sample: Sample
     image: np.ndarray                   # float32 grey [0, 1], input frame
     truth: Any | None = None            # finger3d.synth GroundTruth (input frame) or None
-    reference: Any | None = None        # NBIS template of the reference print, or None
-    reference_image: np.ndarray | None = None
+    reference: ReferencePrint | None = None  # the sample's own contact / device print
 
 
 @dataclass
@@ -39,11 +48,16 @@ class UnwarpCard:
     mask: np.ndarray | None
     seconds: float = 0.0
     spread: float | None = None         # coefficient of variation of the local ridge period
-    score: int | None = None            # bozorth3 vs the reference print
+    outcome: ComparisonOutcome | None = None  # compare_prints with the reference print
     minutiae: np.ndarray | None = None  # (N, 5) x, y, angle, kind, reliability
     position_error: np.ndarray | None = None  # mm per preprocessed pixel (truth only)
     error: str | None = None            # message when this method failed
     pictures: dict[bool, str] = field(default_factory=dict, repr=False)  # data URI per overlay flag
+
+    @property
+    def score(self) -> int | None:
+        """NBIS bozorth3 score against the reference print (from the comparison), or None."""
+        return None if self.outcome is None else self.outcome.score
 
 
 @dataclass
@@ -67,6 +81,18 @@ class Result:
     unwarps: dict[str, UnwarpCard] = field(default_factory=dict)
     wall_seconds: float = 0.0
     html: dict[str, str] = field(default_factory=dict, repr=False)  # rendered panels, by name
+    run: int = 0                        # the client's generation that made it (tags the panels)
+    scale: ScaleChoice = ScaleChoice()
+    reference: ReferencePrint | None = None   # what the comparisons were made against
+    heatmaps: dict[str, np.ndarray] = field(default_factory=dict)  # finger3d.evaluation.heatmaps
+    busy: set[str] = field(default_factory=set)   # methods being computed right now
+    done: bool = False                  # every stage finished
+    started: float = field(default_factory=time.perf_counter)  # when the change was asked for
+    marks: dict[str, float] = field(default_factory=dict)  # seconds from ``started`` to each push
+
+    def progress(self, methods: tuple[str, ...]) -> float:
+        """Share of the prints of ``methods`` done (0-1), the maps counting as one."""
+        return (1 + sum(m in self.unwarps for m in methods)) / (1 + len(methods))
 
     @property
     def timings(self) -> dict[str, float]:
@@ -148,28 +174,15 @@ def rigid_residual_mm(uv: np.ndarray, truth_uv: np.ndarray) -> np.ndarray:
     return out
 
 
-def reference_template(image: np.ndarray | None) -> Any | None:
-    """NBIS template of a reference print (assumed 500 ppi), or None."""
-    return None if image is None else adapter.extract_template(image)
-
-
-def unwarp_card(rec, method: str, source: Source, truth_maps: dict | None) -> UnwarpCard:
-    """Unwarp with ``method`` (lazy in the pipeline) and measure the print."""
+def unwarp_card(rec, method: str, truth_maps: dict | None) -> UnwarpCard:
+    """Unwarp with ``method`` (lazy in the pipeline); the truth's position error if known."""
     t0 = time.perf_counter()
     try:
         res = rec.unwarp(method)
     except Exception as exc:  # noqa: BLE001 - one failed method must not hide the others
         return UnwarpCard(method, None, None, time.perf_counter() - t0, error=str(exc))
     seconds = float(getattr(res, "seconds", None) or time.perf_counter() - t0)
-    img = np.asarray(res.image, np.float32)
-    mask = getattr(res, "mask", None)
-    card = UnwarpCard(method, img, mask, seconds)
-    if mask is not None and np.any(mask):
-        card.spread = adapter.period_spread(img, mask)
-    template = adapter.extract_template(img, mask)
-    if template is not None:
-        card.minutiae = template.as_array()
-        card.score = adapter.match_score(template, source.reference)
+    card = UnwarpCard(method, np.asarray(res.image, np.float32), getattr(res, "mask", None), seconds)
     if truth_maps is not None and truth_maps.get("uv") is not None and getattr(res, "u", None) is not None:
         uv = np.stack([np.asarray(res.u), np.asarray(res.v)])
         err = adapter.unwarp_position_error(truth_maps["uv"], res)
@@ -177,36 +190,122 @@ def unwarp_card(rec, method: str, source: Source, truth_maps: dict | None) -> Un
     return card
 
 
-def run_job(source: Source, config: PipelineConfig, previous: Result | None,
-            methods: tuple[str, ...], progress: Callable[[Result, str, float], None],
-            cancelled: Callable[[], bool]) -> Result | None:
-    """Run (or re-run) the pipeline and the unwarps for one client.
+def measure_card(card: UnwarpCard) -> None:
+    """The print's period spread and NBIS minutiae (for the overlay and the downloads)."""
+    if card.image is None:
+        return
+    if card.mask is not None and np.any(card.mask):
+        card.spread = adapter.period_spread(card.image, card.mask)
+    template = adapter.extract_template(card.image, card.mask)
+    if template is not None:
+        card.minutiae = template.as_array()
 
-    ``previous``: the client's last result for the *same* source, re-used through
-    ``Reconstruction.rerun`` so that only stages downstream of the change run again.
-    ``progress(result, step, fraction)`` is called after the reconstruction and after each
-    unwarp. Returns None when ``cancelled()`` became true (a newer job superseded this one).
+
+Emit = Callable[[Result, str], None]
+
+
+def run_job(source: Source, config: PipelineConfig, previous: Result | None,
+            methods: tuple[str, ...], emit: Emit, cancelled: Callable[[], bool], *,
+            scale: ScaleChoice = ScaleChoice(), reference: ReferencePrint | None = None,
+            run: int = 0, compare_pool: Executor | None = None,
+            started: float | None = None) -> Result | None:
+    """Run (or re-run) the pipeline, the unwarps and their figures for one client:
+    :func:`reconstruct_stage` then :func:`finish_stages`. Returns None when cancelled."""
+    result = reconstruct_stage(source, config, previous, emit, cancelled, scale=scale,
+                               reference=reference, run=run, started=started)
+    return None if result is None else finish_stages(result, methods, emit, cancelled, compare_pool)
+
+
+def reconstruct_stage(source: Source, config: PipelineConfig, previous: Result | None, emit: Emit,
+                      cancelled: Callable[[], bool], *, scale: ScaleChoice = ScaleChoice(),
+                      reference: ReferencePrint | None = None, run: int = 0,
+                      started: float | None = None) -> Result | None:
+    """The maps and the mesh: the reconstruction, then ``emit(result, "maps")``.
+
+    ``config`` is the controls' config without the scale; ``scale`` gives it
+    (:func:`app.adapter.reconstruct`). ``previous``: the client's last result, re-used through
+    ``Reconstruction.rerun`` when it is for the same source and scale, so that only the stages
+    downstream of the change run again. ``started``: when the change was asked for
+    (``time.perf_counter``), the origin of ``Result.marks``.
     """
-    t0 = time.perf_counter()
-    if previous is not None and previous.source is source:
-        rec = adapter.rerun(previous.rec, config)
-    else:
-        rec = adapter.reconstruct(source.image, config, source.sample.label)
+    t0 = time.perf_counter() if started is None else started
+    same = previous is not None and previous.source is source and previous.scale == scale
+    rec = adapter.reconstruct(source, config, scale, previous.rec if same else None)
     truth_maps = None
     if source.truth is not None:
         try:
             truth_maps = adapter.truth_in_preprocessed(source.truth, rec)
         except Exception:  # noqa: BLE001 - without truth maps the error panels stay empty
             truth_maps = None
-    result = Result(source, config, rec, truth_maps, error_maps(rec, truth_maps))
+    result = Result(source, rec.config, rec, truth_maps, error_maps(rec, truth_maps), run=run,
+                    scale=scale, reference=reference, started=t0)
     if cancelled():
         return None
-    progress(result, "reconstruction", 1.0 / (len(methods) + 1))
-    for i, method in enumerate(methods):
+    emit(result, "maps")
+    return result
+
+
+def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
+                  cancelled: Callable[[], bool], compare_pool: Executor | None = None
+                  ) -> Result | None:
+    """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
+    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"figures"``,
+    ``"compare:<method>"``, ``"done"``. Returns None when ``cancelled()`` became true."""
+    rec = result.rec
+    for group in PRINT_STAGES:
+        for method in (m for m in group if m in methods):
+            if cancelled():
+                return None
+            result.busy.add(method)
+            emit(result, f"busy:{method}")
+            result.unwarps[method] = unwarp_card(rec, method, result.truth_maps)
+            result.busy.discard(method)
+            result.wall_seconds = time.perf_counter() - result.started
+            emit(result, f"print:{method}")
+    if cancelled():
+        return None
+    result.heatmaps = adapter.heatmaps(rec, tuple(m for m, c in result.unwarps.items()
+                                                  if c.image is not None))
+    emit(result, "heatmaps")
+    for card in result.unwarps.values():
         if cancelled():
             return None
-        result.unwarps[method] = unwarp_card(rec, method, source, truth_maps)
-        result.wall_seconds = time.perf_counter() - t0
-        progress(result, f"unwarp {method}", (i + 2) / (len(methods) + 1))
-    result.wall_seconds = time.perf_counter() - t0
+        measure_card(card)
+    emit(result, "figures")
+    if not compare_all(result, result.reference, emit, cancelled, compare_pool):
+        return None
+    result.wall_seconds = time.perf_counter() - result.started
+    result.done = True
+    emit(result, "done")
     return result
+
+
+def compare_all(result: Result, reference: ReferencePrint | None, emit: Emit,
+                cancelled: Callable[[], bool], pool: Executor | None = None) -> bool:
+    """Compare every print of ``result`` with ``reference`` (the four named prints first),
+    on ``pool`` when given (two at a time), emitting ``"compare:<method>"`` after each.
+    Returns False when cancelled."""
+    result.reference = reference
+    for card in result.unwarps.values():
+        card.outcome = None
+    if reference is None:
+        return not cancelled()
+    order = sorted((m for m, c in result.unwarps.items() if c.image is not None),
+                   key=lambda m: (m not in NAMED, m))
+
+    def one(method: str) -> None:
+        if cancelled():
+            return
+        card = result.unwarps[method]
+        outcome = compare(card.image, card.mask, reference)
+        if result.reference is reference:  # a newer reference supersedes this one
+            card.outcome = outcome
+            emit(result, f"compare:{method}")
+
+    if pool is None:
+        for method in order:
+            one(method)
+    else:
+        for future in [pool.submit(one, m) for m in order]:
+            future.result()
+    return not cancelled()

@@ -79,16 +79,30 @@ class SceneView:
             self._remove("/finger/truth")
             self._remove("/finger/truth_label")
         self._decorate(lo, hi)
-        key = id(result.source)
-        if self._framed_for != key:  # new photo: frame the camera on it once
+        key = (id(result.source), getattr(result, "scale", None))
+        if self._framed_for != key:  # new photo or scale: frame the camera on it once
             self._framed_for = key
-            span = float(np.max(hi - lo))
-            cam = self.client.camera
-            cam.up_direction = (0.0, -1.0, 0.0)
-            cam.position = (float(centre[0]), float(centre[1]), float(lo[2] - 2.4 * span))
-            cam.look_at = tuple(float(c) for c in centre)  # after position: it keeps look_at
+            self.frame(lo, hi)
         return {"vertices": len(verts), "faces": len(mesh.faces), "extent_mm": (hi - lo).tolist(),
                 "truth_shown": truth_shown, "mesh": mesh}
+
+    def frame(self, lo: np.ndarray, hi: np.ndarray, margin: float = 1.12) -> None:
+        """Look at the box ``lo``-``hi`` (mm) from the camera side so that it fills the view:
+        the distance fits its width and its height (plus the scale bar below it) to the
+        camera's field of view and the pane's aspect ratio."""
+        cam = self.client.camera
+        try:
+            fov, aspect = float(cam.fov), float(cam.aspect)
+        except (AssertionError, AttributeError):  # the browser has not reported its camera yet
+            fov, aspect = np.deg2rad(50.0), 0.5
+        half_h = max(float(hi[1] - lo[1]) / 2 + 2.0, 1.0) * margin   # the bar sits 2 mm below
+        half_w = max(float(hi[0] - lo[0]) / 2, 1.0) * margin
+        tan_v = np.tan(fov / 2)
+        dist = max(half_h / tan_v, half_w / (tan_v * max(aspect, 0.1)))
+        centre = (lo + hi) / 2 + np.array([0.0, 1.0, 0.0])
+        cam.up_direction = (0.0, -1.0, 0.0)
+        cam.position = (float(centre[0]), float(centre[1]), float(lo[2] - dist))
+        cam.look_at = (float(centre[0]), float(centre[1]), float(centre[2]))  # after position
 
     def _decorate(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Axes (x right, y down, z away; mm) by the top-left corner and a 10 mm scale bar under the finger."""

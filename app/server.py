@@ -1,6 +1,7 @@
 """The viser server: one :class:`~app.client.ClientApp` per connected browser tab.
 
-Runs go to a shared thread pool, so one client's reconstruction never freezes another's GUI.
+Runs go to a shared thread pool, so one client's reconstruction never freezes another's GUI;
+comparisons with a reference print go to a second, small pool (two at a time).
 """
 from __future__ import annotations
 
@@ -22,13 +23,15 @@ class FingerApp:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, initial: Sample | None = None,
                  options: AppOptions = AppOptions(), workers: int = 4,
-                 samples: list[Sample] | None = None) -> None:
+                 samples: list[Sample] | None = None, compare_workers: int = 2) -> None:
         self.options = options
         self.gallery = gallery() if samples is None else samples
         self.initial = initial if initial is not None else (self.gallery[0] if self.gallery else None)
         if self.initial is not None and self.initial not in self.gallery:
             self.gallery = [self.initial] + self.gallery
         self.pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="finger3d-run")
+        self.compare_pool = ThreadPoolExecutor(max_workers=compare_workers,
+                                               thread_name_prefix="finger3d-compare")
         self.cache = ResultCache(8)
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()
@@ -48,7 +51,8 @@ class FingerApp:
         return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        app = ClientApp(client, self.pool, self.gallery, self.options, self.initial, self.cache)
+        app = ClientApp(client, self.pool, self.gallery, self.options, self.initial, self.cache,
+                        self.compare_pool)
         with self._lock:
             self.clients[client.client_id] = app
 
@@ -62,3 +66,4 @@ class FingerApp:
         """Stop serving and drop pending runs."""
         self.server.stop()
         self.pool.shutdown(wait=False, cancel_futures=True)
+        self.compare_pool.shutdown(wait=False, cancel_futures=True)

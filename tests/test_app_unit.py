@@ -91,6 +91,7 @@ def test_controls_build_the_config_and_fire_once():
     import viser
 
     from app.controls import Controls
+    from app.scale import ScaleChoice
     from finger3d.config import PipelineConfig
 
     import socket
@@ -127,13 +128,28 @@ def test_controls_build_the_config_and_fire_once():
         assert c.config().unwarp.roll_deg is None
         c.show_estimated_roll(-33.6)            # shown while estimating, nothing re-runs
         assert c.roll.value == -34.0 and c.config().unwarp.roll_deg is None
+        assert (c.yaw.min, c.yaw.max, c.roll.min, c.roll.max) == (-180.0, 180.0, -90.0, 90.0)
+        c.auto_yaw.value = True
+        c.show_estimated_yaw(97.9)              # a ds1 photo's estimate fits on the slider
+        assert c.yaw.value == 98.0
+        c.show_estimated_yaw(-200.0)            # wrapped onto the circle
+        assert c.yaw.value == 160.0
+        assert c.scale().mode == "ridge period"
+        c.ppi.value = 720.0                     # typing a ppi selects the ppi scale
+        assert c.scale().mode == "ppi" and c.scale().ppi == 720.0 and calls[-1] == "ppi"
+        c.rig_view.value = "side2"              # picking a view selects the rig
+        assert c.scale() == ScaleChoice("rig", "ds1", "side2", 720.0) and calls[-1] == "rig_view"
+        n = len(calls)
+        c.show_scale(ScaleChoice())             # showing a scale fires nothing
+        assert c.scale().mode == "ridge period" and len(calls) == n
     finally:
         srv.stop()
 
 
 @pytest.fixture(scope="module")
 def result():
-    """A finished run on the first bundled sample (raw and ellipsoidal unwarps only)."""
+    """A finished run on the first bundled sample (raw and ellipsoidal unwarps only), compared
+    with the sample's contact print."""
     from app.client import load_source
     from app.results import run_job
     from app.samples import gallery
@@ -143,9 +159,12 @@ def result():
     if not samples:
         pytest.skip("no bundled samples")
     steps: list[str] = []
-    res = run_job(load_source(samples[0]), PipelineConfig(), None, ("raw", "ellipsoidal"),
-                  lambda _r, step, _f: steps.append(step), lambda: False)
-    assert steps == ["reconstruction", "unwarp raw", "unwarp ellipsoidal"]
+    source = load_source(samples[0])
+    res = run_job(source, PipelineConfig(), None, ("raw", "ellipsoidal"),
+                  lambda _r, step: steps.append(step), lambda: False, reference=source.reference)
+    assert steps[:5] == ["maps", "busy:raw", "print:raw", "busy:ellipsoidal", "print:ellipsoidal"]
+    assert steps[5:7] == ["heatmaps", "figures"] and steps[-1] == "done"
+    assert sorted(steps[7:-1]) == ["compare:ellipsoidal", "compare:raw"]
     return res
 
 
@@ -153,7 +172,10 @@ def test_run_job_gives_unwarps_with_figures(result):
     for method in ("raw", "ellipsoidal"):
         card = result.unwarps[method]
         assert card.error is None and card.image.ndim == 2 and card.seconds >= 0
-    assert "preprocess" in result.timings
+        c = card.outcome.comparison
+        assert c is not None and card.score == c.score and np.isfinite(c.residual_rms_mm)
+    assert "preprocess" in result.timings and result.done
+    assert {"curl", "quality", "period_ratio:raw", "period_ratio:ellipsoidal"} <= set(result.heatmaps)
 
 
 def test_run_job_stops_when_superseded(result):
@@ -162,15 +184,48 @@ def test_run_job_stops_when_superseded(result):
     assert run_job(result.source, result.config, result, ("raw",), lambda *a: None, lambda: True) is None
 
 
+def test_a_newer_change_cancels_the_stages_not_started(result):
+    """Cancelled after the first print: no later stage starts, and nothing more is emitted."""
+    from app.results import run_job
+
+    steps: list[str] = []
+    res = run_job(result.source, result.config, None, ("raw", "cylindrical", "ellipsoidal"),
+                  lambda _r, step: steps.append(step), lambda: "print:raw" in steps)
+    assert res is None and steps == ["maps", "busy:raw", "print:raw"]
+
+
 def test_panels_render_every_map(result):
-    from app import panels
+    from app import compare_panels, heatmap_panels, panels
 
     html = panels.maps_html(result)
     for name in ("input", "preprocessed", "orientation", "period", "gradient-x", "gradient-y", "depth"):
         assert f'data-panel="{name}"' in html
-    html = panels.unwarps_html(result, ("raw", "ellipsoidal", "rotate"), 2, True, False)
-    assert 'data-panel="unwarp-raw"' in html and "computing" in html  # rotate not computed
+    assert "scale: ridge period" in html
+    html = panels.unwarps_html(result, ("raw", "ellipsoidal", "rotate"), True)
+    assert 'data-panel="unwarp-raw"' in html and 'data-state="pending"' in html  # rotate not run
+    assert "500 ppi; scale: ridge period" in html and f'data-run="{result.run}"' in html
+    assert "NBIS" in panels.scores_html(result, ("raw",))
+    assert 'data-field="rms"' in compare_panels.summary_table(result)
+    for view in compare_panels.VIEWS:
+        assert 'data-panel="compare-heatmap-raw"' in compare_panels.comparison_html(result, "raw", view, 0.3)
+    html = heatmap_panels.heatmaps_html(result)
+    assert 'data-panel="heatmap-curl"' in html and html.count('data-role="meaning"') == len(result.heatmaps)
     assert "<table" in panels.timings_html(result)
+
+
+def test_scale_choice_sets_the_config():
+    from app import scale
+    from finger3d.config import PipelineConfig
+
+    cfg = PipelineConfig()
+    assert scale.apply(scale.ScaleChoice(), cfg, (512, 640)).preprocess.input_ppi is None
+    assert scale.apply(scale.ScaleChoice("ppi", ppi=700.0), cfg, (512, 640)).preprocess.input_ppi == 700.0
+    rig = scale.apply(scale.ScaleChoice("rig", "ds1", "front"), cfg, (512, 640))
+    assert rig.preprocess.input_ppi == pytest.approx(scale.rig("ds1").view("front").input_ppi / 2)
+    assert scale.ScaleChoice("rig", "ds1", "side1").describe() == "rig ds1, view side1"
+    assert scale.for_file("/x/2_6_1_1.png", "real") == scale.ScaleChoice("rig", "ds1", "side1")
+    assert scale.for_file("/x/a.png", "synthetic") == scale.ScaleChoice()
+    assert scale.for_file("/x/a.png", "upload") is None
 
 
 def test_downloads_are_valid_files(result):
@@ -196,10 +251,11 @@ def test_cache_shares_gallery_results_only(result):
     from app.cache import ResultCache
 
     cache = ResultCache(size=1)
-    key = ResultCache.key(result, result.config, ("raw",))
+    key = ResultCache.key(result, result.config, ("raw",), ("scale", "reference"))
     cache.put(key, result)
     assert cache.get(key) is result
-    assert ResultCache.key(result.source.sample, result.config, ("raw",)) == key
+    assert ResultCache.key(result.source.sample, result.config, ("raw",), ("scale", "reference")) == key
+    assert ResultCache.key(result, result.config, ("raw",)) != key
     upload = dataclasses.replace(result, source=dataclasses.replace(
         result.source, sample=dataclasses.replace(result.source.sample, kind="upload")))
     cache.put(("other",), upload)
