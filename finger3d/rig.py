@@ -87,6 +87,9 @@ class Rig:
     view_pattern: str | None = None
     calibration: dict[str, Any] = field(default_factory=dict, compare=False)
     source: str | None = None
+    # the cameras' geometry about the finger axis, as measured (finger3d.surface.multiview;
+    # e.g. "angles_deg" per view name); {} when not known
+    geometry: dict[str, Any] = field(default_factory=dict, compare=False)
 
     @property
     def view_names(self) -> tuple[str, ...]:
@@ -139,6 +142,8 @@ class Rig:
             out["view_pattern"] = self.view_pattern
         if self.calibration:
             out["calibration"] = self.calibration
+        if self.geometry:
+            out["geometry"] = self.geometry
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -196,8 +201,11 @@ def rig_from_dict(data: Any, where: str = "<rig>") -> Rig:
                 raise re.error("no (?P<view>...) group")
         except re.error as exc:
             raise ConfigError(f"{where}: bad view_pattern ({exc})") from None
+    geometry = data.get("geometry") or {}
+    if not isinstance(geometry, dict):
+        raise ConfigError(f"{where}: \"geometry\" must be an object")
     return Rig(str(data.get("name", Path(where).stem)), parsed, pattern,
-               dict(data.get("calibration") or {}), where)
+               dict(data.get("calibration") or {}), where, dict(geometry))
 
 
 def load_rig(name_or_path: str | Path | Rig) -> Rig:
