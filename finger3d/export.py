@@ -15,6 +15,8 @@ Files written in the output folder (every one atomically: temporary name, then r
 ``maps.npz``                gradient (2,H,W) mm/px, orientation deg, period px, mask, depth,
                             transform (2x3 input -> preprocessed), input_shape, pixel_mm
 ``mesh.ply`` ``mesh.glb``   surface mesh, mm, vertex colours from the photo (trimesh)
+``render_depth_<view>.png`` with ``--render``: off-screen pyvista views (front, oblique) of the
+                            mesh coloured by depth (:mod:`finger3d.render`)
 ``compare_<method>_*.png``   with a reference print: residual-distortion heatmap (mm),
                             checkerboard, overlay, minutiae pairs (figures in report.json)
 ``report.json``             parameters, timings, quality figures, versions, files
@@ -55,6 +57,7 @@ class ExportOptions:
     nfiq2: bool = True                           # NFIQ2 score per print (nbis-py; may be unavailable)
     reference: str | None = None                 # a reference print: compare each unwarp with it
     reference_ppi: float = PRINT_PPI             # its resolution
+    render: bool = False                         # pyvista renders render_depth_<view>.png (render extra)
 
 
 def method_file_stem(method: str) -> str:
@@ -140,6 +143,13 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
         files["mesh.ply"] = mesh.export(file_type="ply")
         files["mesh.glb"] = mesh.export(file_type="glb")
         export_timings["mesh"] = time.perf_counter() - t
+
+    if options.render:
+        from .render import render_views
+
+        t = time.perf_counter()
+        files.update(render_views(rec))
+        export_timings["render"] = time.perf_counter() - t
 
     export_timings["export_total"] = time.perf_counter() - t0
     report = build_report(rec, prints, export_timings, list(files) + [REPORT_NAME])

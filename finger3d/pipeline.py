@@ -242,6 +242,14 @@ class Reconstruction:
             return mesh.copy()
         return mesh
 
+    def to_pyvista(self, scalars: dict[str, np.ndarray] | None = None):
+        """The surface as a ``pyvista.PolyData`` in mm (point data ``depth_mm``, ``photo`` and
+        any preprocessed-frame ``scalars``), for notebooks; needs the ``render`` extra
+        (:func:`finger3d.render.to_pyvista`)."""
+        from .render import to_pyvista
+
+        return to_pyvista(self, scalars)
+
     # ---- re-running after a config change -------------------------------------------------
     def rerun(self, config: PipelineConfig) -> "Reconstruction":
         """A new result for ``config``, re-running only what the change affects.

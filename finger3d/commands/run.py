@@ -56,6 +56,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-mesh", action="store_true", help="do not write mesh.ply / mesh.glb")
     parser.add_argument("--no-minutiae", action="store_true", help="do not extract NBIS minutiae")
     parser.add_argument("--no-nfiq2", action="store_true", help="do not compute NFIQ2 quality")
+    parser.add_argument("--render", action="store_true",
+                        help="also write off-screen renders of the mesh coloured by depth "
+                             "(render_depth_front.png, ...; needs the render extra: pyvista)")
 
 
 def config_from_args(args: argparse.Namespace) -> PipelineConfig:
@@ -116,7 +119,8 @@ def export_options_from_args(args: argparse.Namespace):
     methods = tuple(dict.fromkeys(check_unwarp_method(m) for m in names))
     reference, reference_ppi = reference_from_args(args)
     return ExportOptions(methods=methods, mesh=not args.no_mesh, minutiae=not args.no_minutiae,
-                         nfiq2=not args.no_nfiq2, reference=reference, reference_ppi=reference_ppi)
+                         nfiq2=not args.no_nfiq2, reference=reference, reference_ppi=reference_ppi,
+                         render=bool(getattr(args, "render", False)))
 
 
 def reference_from_args(args: argparse.Namespace) -> tuple[str | None, float]:
