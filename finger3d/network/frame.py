@@ -15,6 +15,8 @@ import time
 import cv2
 import numpy as np
 
+from ..units import PIXEL_MM
+
 __all__ = ["network_frame_factor", "predict_in_network_frame"]
 
 #: factors closer to 1 than this are not worth a resampling (0.5% of the period)
@@ -30,38 +32,43 @@ def network_frame_factor(period_px: float, network_period_px: float | None) -> f
     return 1.0 if abs(f - 1.0) < MIN_RESAMPLING else f
 
 
-def _resize_to(arr: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Bilinear resize of (H, W) float32 to ``shape``, pixel centres aligned."""
-    return cv2.resize(arr, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+def cells_to_frame(cells: np.ndarray, shape: tuple[int, int], network_shape: tuple[int, int]
+                   ) -> np.ndarray:
+    """(C, h8, w8) network cells of an input of ``network_shape`` (rows, cols) -> (C, H, W) maps
+    on the preprocessed frame of ``shape``, in one bilinear interpolation (float32).
 
+    Cell (i, j) is centred on network pixel (8 j + 3.5, 8 i + 3.5), as in ``infer.upsample``;
+    a preprocessed pixel x lies at network pixel (x + 0.5) wn / W - 0.5 (``cv2.resize``'s pixel
+    centres). Composed, preprocessed pixel x reads cell coordinate (x + 0.5) s - 0.5 with
+    s = wn / (8 W): a ``cv2.resize`` of the cells by 1 / s (given as ``fx``, so that OpenCV uses
+    that scale itself, not one rounded to the output size), cropped. The full-size maps of the
+    network frame are never made. One extra cell of replicated border on the bottom and right
+    keeps the crop inside; beyond the outer cells values are the outer cells' (as ``upsample``).
+    """
+    from .infer import STRIDE
 
-def _back(maps: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """(C, h, w) maps with NaN where undefined -> (C, H, W) by normalised bilinear
-    interpolation (NaN neighbours do not spread); pixels with no defined neighbour take the
-    nearest defined value (the caller masks what lies outside the finger)."""
-    from scipy.ndimage import distance_transform_edt
-
-    valid = np.isfinite(maps[0]).astype(np.float32)
-    weight = _resize_to(valid, shape)
-    out = np.empty((maps.shape[0],) + tuple(shape), np.float32)
-    for c in range(maps.shape[0]):  # a handful of channels, each one vectorised resize
-        out[c] = _resize_to(np.where(valid > 0, maps[c], 0.0).astype(np.float32), shape)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out /= weight[None]
-    hole = weight < 1e-3
-    if hole.any() and not hole.all():
-        _, (iy, ix) = distance_transform_edt(hole, return_indices=True)
-        out = out[:, iy, ix]
+    h, w = int(shape[0]), int(shape[1])
+    fy, fx = STRIDE * h / network_shape[0], STRIDE * w / network_shape[1]
+    v = np.pad(np.asarray(cells, np.float32), ((0, 0), (0, 1), (0, 1)), mode="edge")
+    out = np.empty((v.shape[0], h, w), np.float32)
+    for k in range(v.shape[0]):  # a handful of channels, each one resize
+        big = cv2.resize(v[k], None, fx=fx, fy=fy, interpolation=cv2.INTER_LINEAR)
+        assert big.shape[0] >= h and big.shape[1] >= w, (big.shape, shape)
+        out[k] = big[:h, :w]
     return out
 
 
 def predict_in_network_frame(estimator, image: np.ndarray, mask: np.ndarray, factor: float):
     """``estimator.predict`` on ``image`` / ``mask`` resampled by ``factor``, its maps sent back
     to the shape of ``image`` (orientation through its doubled-angle vector, period / factor,
-    gradient unchanged: slope is dimensionless). ``factor`` 1 calls ``predict`` directly."""
+    gradient unchanged: slope is dimensionless). ``factor`` 1 calls ``predict`` directly.
+
+    The network's 1/8 cells go straight to the preprocessed frame (``cells_to_frame``: one
+    bilinear interpolation, where upsampling them to the network frame and resizing that back
+    took two and ~25 ms more on a full-size ds1 photo)."""
     if factor == 1.0:
         return estimator.predict(image, mask)
-    import dataclasses
+    from .infer import NetworkOutput, _fill_outside
 
     t0 = time.perf_counter()
     h, w = mask.shape
@@ -69,16 +76,24 @@ def predict_in_network_frame(estimator, image: np.ndarray, mask: np.ndarray, fac
     interp = cv2.INTER_LINEAR if factor > 1 else cv2.INTER_AREA
     img_n = cv2.resize(np.asarray(image, np.float32), size, interpolation=interp)
     mask_n = cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_LINEAR) >= 0.5
-    out = estimator.predict(img_n, mask_n)
-    stack = [out.gradient]
-    if out.orientation is not None:
-        a = np.radians(2.0 * out.orientation)
-        stack += [np.cos(a)[None], np.sin(a)[None], out.period[None] / np.float32(factor)]
-    big = _back(np.concatenate(stack, 0).astype(np.float32), (h, w))
+    cells = estimator.predict_cells(img_n, mask_n)
+    m8 = cells["mask8"] if cells["mask8"].any() else np.ones_like(cells["mask8"])
+    stack = [cells["slope"] * np.float32(PIXEL_MM)]
+    if "vector" in cells:
+        stack += [cells["vector"], cells["period"][None] / np.float32(factor)]
+    filled = _fill_outside(np.concatenate(stack, 0).astype(np.float32), m8)
+    big = cells_to_frame(filled, (h, w), img_n.shape)
+    outside = ~np.asarray(mask, bool)
+    nan = np.float32(np.nan)
     orientation = period = None
-    if out.orientation is not None:
-        orientation = np.remainder(0.5 * np.degrees(np.arctan2(big[3], big[2])), 180.0).astype(np.float32)
+    if "vector" in cells:
+        # half the doubled angle; cv2.phase is within 0.01 deg of arctan2 and 50x faster here
+        orientation = cv2.phase(big[2], big[3], angleInDegrees=True)
+        orientation *= np.float32(0.5)
+        orientation[orientation >= 180.0] -= np.float32(180.0)   # phase may return 360
         period = big[4]
-    return dataclasses.replace(out, orientation=orientation, period=period,
-                               gradient=np.ascontiguousarray(big[:2]),
-                               seconds=time.perf_counter() - t0)
+        np.copyto(orientation, nan, where=outside)
+        np.copyto(period, nan, where=outside)
+    gradient = big[:2]
+    np.copyto(gradient, nan, where=outside[None])
+    return NetworkOutput(orientation, period, gradient, time.perf_counter() - t0)

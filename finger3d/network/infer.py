@@ -43,16 +43,55 @@ PRIOR_MAX_SLOPE = 5.0
 def prior_cells(mask: np.ndarray) -> np.ndarray:
     """(2, ceil(H/8), ceil(W/8)) float32 ellipse-prior slope (dimensionless, ``ellipse_prior``
     of the whole ``mask``, clipped to +-PRIOR_MAX_SLOPE, 0 outside) averaged over 8x8 cells."""
-    from ..surface.silhouette import ellipse_prior
+    import cv2
 
     m = np.asarray(mask, bool)
     h, w = m.shape
     m = np.pad(m, ((0, (-h) % STRIDE), (0, (-w) % STRIDE)))
-    _, g = ellipse_prior(m)
-    slope = np.clip(np.nan_to_num(np.asarray(g, np.float32) / PIXEL_MM), -PRIOR_MAX_SLOPE,
-                    PRIOR_MAX_SLOPE) * m[None]
-    hh, ww = m.shape[0] // STRIDE, m.shape[1] // STRIDE
-    return slope.reshape(2, hh, STRIDE, ww, STRIDE).mean((2, 4)).astype(np.float32)
+    slope = ellipse_prior_slope(m)
+    np.clip(slope, -PRIOR_MAX_SLOPE, PRIOR_MAX_SLOPE, out=slope)
+    size = (m.shape[1] // STRIDE, m.shape[0] // STRIDE)
+    return np.stack([cv2.resize(s, size, interpolation=cv2.INTER_AREA) for s in slope])  # cell means
+
+
+def ellipse_prior_slope(mask: np.ndarray, depth_ratio: float = 0.8,
+                        smooth_rows_px: float = 4.0) -> np.ndarray:
+    """The slope of :func:`finger3d.surface.silhouette.ellipse_prior` (d depth / dx, d depth / dy,
+    dimensionless), float32 (2, H, W), 0 outside the mask and where it is undefined.
+
+    The same per-row half ellipses (smoothed widths and centres, the rim bound half a pixel
+    inside), worked in pixels and float32, without the depth map: gy is the central difference
+    of the ellipse depth along columns (one-sided at the mask border), which the depth's offset
+    does not change. Agrees with ``ellipse_prior(mask)[1] / PIXEL_MM`` to float32 rounding.
+    """
+    from ..surface.silhouette import row_extent, smooth_rows
+
+    m = np.asarray(mask, bool)
+    h, w = m.shape
+    width, centre = (smooth_rows(x, smooth_rows_px) for x in row_extent(m, 1.0))
+    a = (0.5 * width).astype(np.float32)[:, None]
+    c = centre.astype(np.float32)[:, None]
+    x = np.arange(w, dtype=np.float32)[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_max = np.maximum(1.0 - 0.5 / a, 0.0)
+        t = np.clip((x - c) / a, -t_max, t_max)
+        root = np.sqrt(np.maximum(1.0 - t * t, np.float32(1e-6)))
+        gx = np.float32(depth_ratio) * t / root
+        z = np.float32(-depth_ratio) * a * root
+    both = m[1:] & m[:-1]
+    diff = np.where(both, z[1:] - z[:-1], np.float32(0.0))
+    ok = both & np.isfinite(diff)
+    num = np.zeros((h, w), np.float32)
+    cnt = np.zeros((h, w), np.float32)
+    num[1:] += np.where(ok, diff, 0.0)   # backward difference
+    cnt[1:] += ok
+    num[:-1] += np.where(ok, diff, 0.0)  # forward difference
+    cnt[:-1] += ok
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gy = num / cnt
+    out = np.stack([gx, gy])
+    out[~np.isfinite(out)] = 0.0
+    return np.where(m[None], out, np.float32(0.0)).astype(np.float32)
 
 
 def cells_to_pixels(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
