@@ -214,6 +214,77 @@ class OracleSource:
 
 
 @dataclass(frozen=True)
+class ShapeSource:
+    """Prints from the pipeline's preprocessing and unwarping fed with a shape that is not the
+    network's, to tell the shape from the unwarp on real photos:
+
+    - ``shape="sfs"``: the photo's shape-from-silhouette label (``labels``: a folder of
+      ``<photo stem>.npz`` written by ``tools/ds1_sfs_labels.py``; common-frame maps and the
+      photo -> common affine), brought into the preprocessed frame
+      (:func:`finger3d.surface.multiview.common_to_frame`). The unwarp sees the label's mask
+      (the rows every view sees whole) intersected with the preprocessed mask;
+    - ``shape="prior"``: :func:`finger3d.surface.silhouette.ellipse_prior` of the preprocessed
+      mask (``prior_depth_ratio``), the monocular baseline.
+
+    ``rig`` and ``pose_roll`` as in :class:`PipelineSource` (the rotate methods take the roll of
+    ``pose_roll[sample.view]``, else the rig's, else the estimate from the shape).
+    """
+
+    shape: str = "sfs"
+    labels: str | os.PathLike | None = None
+    rig: Any = None
+    config: Any = None
+    contact_scale: float = 1.0
+    pose_roll: Mapping[str, float] | None = None
+    prior_depth_ratio: float = 0.8
+    label: str = ""
+
+    def __call__(self, sample: Sample, methods: Sequence[str]) -> dict[str, PrintOut]:
+        if sample.kind == "contact":
+            p = contact_print(sample, self.contact_scale)
+            return {m: p for m in methods}
+        from ..config import PipelineConfig
+        from ..io import read_image
+        from ..preprocess import preprocess
+        from ..rig import load_rig
+        from ..unwarp import unwarp
+        from ..units import PIXEL_MM
+
+        img = read_image(sample.image)
+        cfg = self.config or PipelineConfig()
+        rig = self.rig(sample) if callable(self.rig) and not isinstance(self.rig, str) else self.rig
+        if rig is not None:
+            rig = load_rig(rig)
+            cfg = rig.config_for(rig.view(sample.view, sample.image), cfg, img.shape)
+        cfg = with_pose_roll(cfg, sample, self.pose_roll)
+        prep = preprocess(img, cfg.preprocess)
+        if self.shape == "prior":
+            from ..surface.silhouette import ellipse_prior
+
+            depth, grad = ellipse_prior(prep.mask, self.prior_depth_ratio, PIXEL_MM)
+            mask = prep.mask & np.isfinite(depth)
+        elif self.shape == "sfs":
+            from ..surface.multiview import common_to_frame
+
+            if self.labels is None:
+                raise ValueError("ShapeSource(shape='sfs') needs labels= (a folder of label npz)")
+            path = Path(self.labels) / f"{Path(sample.image).stem}.npz"
+            if not path.is_file():
+                raise FileNotFoundError(f"no shape-from-silhouette label {path}")
+            with np.load(path) as z:
+                depth, grad, mask = common_to_frame(z["depth"], z["gradient"], z["mask"],
+                                                    z["to_common"], prep.transform, prep.shape)
+            mask &= prep.mask
+        else:
+            raise ValueError(f"unknown shape {self.shape!r} (sfs, prior)")
+        grad = np.where(mask[None], grad, np.nan).astype(np.float32)
+        depth = np.where(mask, depth, np.nan).astype(np.float32)
+        start = _apex(depth, mask)
+        return {m: _timed(lambda: unwarp(prep.image, grad, mask, m, cfg.unwarp, depth=depth, start=start))
+                for m in methods}
+
+
+@dataclass(frozen=True)
 class TruthUvSource:
     """Stand-in source built only from the synthetic ground truth (no project unwarping code):
 
