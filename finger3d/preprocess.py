@@ -541,7 +541,52 @@ def _check_config(c: PreprocessConfig) -> None:
         raise ConfigError("invalid PreprocessConfig: " + "; ".join(problems))
 
 
-def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Preprocessed:
+#: A finger's width in ridge periods (median 28.6, range 21-38 over the 27 full-size ds1 views
+#: and the 9 synthetic sample views): the prior that says when ridges are too fine to measure
+FINGER_WIDTH_PERIODS = 28.0
+#: expected periods below this (input px) are measured on the photo enlarged to about
+#: ENLARGED_PERIOD_PX: on quarter-size ds1 views (~4 px) the period estimators lock onto noise
+#: or harmonics on 14 of 27 views as they are, on 2 of 27 enlarged x2
+SMALL_PERIOD_PX = 5.5
+ENLARGED_PERIOD_PX = 8.0
+
+
+def _preprocess_enlarged(img: np.ndarray, cfg: PreprocessConfig, up: float, t0: float) -> Preprocessed:
+    """``preprocess`` of ``img`` enlarged ``up`` times (bicubic), expressed in ``img``'s frame:
+    the transform starts from ``img``'s pixels, the scale and the input maps are ``img``'s.
+    The period search range (``min/max_ridge_period_px``) applies to the enlarged copy as it
+    is: scaled with it, its top (40 px x 2) lets the search lock onto the shading of the
+    finger (18 of 27 quarter-size ds1 views off by > 15%, 2 with the range kept)."""
+    up = float(min(max(up, 1.0), 4.0))
+    h, w = img.shape
+    big = np.clip(cv2.resize(img, (int(round(w * up)), int(round(h * up))),
+                             interpolation=cv2.INTER_CUBIC), 0.0, 1.0)
+    ux, uy = big.shape[1] / w, big.shape[0] / h
+
+    def times(v, f):
+        return None if v is None else v * f
+
+    big_cfg = dataclasses.replace(
+        cfg, smoothing_sigma_px=times(cfg.smoothing_sigma_px, ux),
+        border_smoothing_px=None if cfg.border_smoothing_px is None else int(round(cfg.border_smoothing_px * ux)),
+        fixed_scale=times(cfg.fixed_scale, 1.0 / ux), input_ppi=times(cfg.input_ppi, ux),
+        max_megapixels=max(cfg.max_megapixels, big.size / 1e6))
+    p = preprocess(big, big_cfg, _enlarged=True)
+    # img px (x, y) -> big px ((x + 0.5) ux - 0.5, (y + 0.5) uy - 0.5) -> preprocessed
+    s = np.array([[ux, 0.0, 0.5 * ux - 0.5], [0.0, uy, 0.5 * uy - 0.5]])
+    m = np.asarray(p.transform, np.float64)
+    transform = np.hstack([m[:, :2] @ s[:, :2], (m[:, :2] @ s[:, 2] + m[:, 2])[:, None]])
+    input_mask = cv2.resize(p.input_mask.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) >= 0.5
+    tip = ((p.tip_xy[0] + 0.5) / ux - 0.5, (p.tip_xy[1] + 0.5) / uy - 0.5)
+    timings = dict(p.timings)
+    timings["total"] = time.perf_counter() - t0
+    return dataclasses.replace(p, transform=transform, input_shape=(h, w), scale=p.scale * ux,
+                               input_ridge_period_px=p.input_ridge_period_px / ux,
+                               input_mask=input_mask, tip_xy=tip, timings=timings)
+
+
+def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
+               _enlarged: bool = False) -> Preprocessed:
     """Segment, enhance, scale to a 10 px mean ridge period and rotate the finger upright.
 
     Parameters
@@ -638,6 +683,9 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None) -> Pre
             cx, cy, radius = central_disk(mask, axis, cfg)
     else:
         cx, cy, radius = central_disk(mask, axis, cfg)
+    expected = axis.width_px / FINGER_WIDTH_PERIODS
+    if np.isfinite(expected) and expected < SMALL_PERIOD_PX and not _enlarged:
+        return _preprocess_enlarged(img, cfg, ENLARGED_PERIOD_PX / expected, t0)
     period, _ = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
     if not np.isfinite(period):   # no clear period in the disk: the whole finger's coarse one
         period = coarse_ridge_period(enhanced, mask, cfg.min_ridge_period_px,

@@ -490,3 +490,32 @@ def test_speed_1280x1024():
     print(f"cpu {cpu * 1e3:.1f} ms, wall {wall * 1e3:.1f} ms",
           {k: round(v * 1e3, 1) for k, v in p.timings.items()})
     assert cpu < 0.1
+
+
+def test_small_photos_are_measured_enlarged():
+    """Quarter-size ds1 views (ridges ~4 px) are measured on a copy enlarged to ~8 px: the period
+    agrees with the one measured at twice the size within 15% on at least 22 of 27 views
+    (measured: 23 of 27 here, 14 without the enlargement; 25 of 27 at 1/4 of the full-size
+    photos against the full size, 13 without), and
+    the result stays in the small photo's frame (transform, input mask, period in its px)."""
+    import warnings
+
+    import cv2
+
+    views = sorted((DS1 / "raw").glob("*.png"))
+    if not views:
+        pytest.skip("assets/real/ds1 is missing")
+    ok = 0
+    for f in views:
+        img = read_image(f)
+        small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref = preprocess(img).input_ridge_period_px
+            p = preprocess(small)
+        ok += abs(2 * p.input_ridge_period_px / ref - 1) < 0.15
+        assert p.input_shape == small.shape and p.input_mask.shape == small.shape
+        back = p.to_input(p.mask.astype(np.float32)) > 0.5
+        inter = (back & p.input_mask).sum()
+        assert inter / max((back | p.input_mask).sum(), 1) > 0.9, f.name
+    assert ok >= 22, ok
