@@ -16,9 +16,9 @@ it; + = the camera sits to the finger's right as in the synthetic "right" view),
 ``image_size`` reads its own). ``view_pattern`` (optional) is a
 regular expression whose ``view`` group reads the view's name or index from a file stem.
 
-A photo of another size with the same aspect ratio is taken as resized (its ppi scaled by the
-width ratio: the shipped half-size ds1 copies get half the ppi); with another aspect ratio, as a
-crop (the ppi unchanged).
+A photo of another size with the same aspect ratio (or turned a quarter turn) is taken as
+resized (its ppi scaled by the size ratio: the shipped half-size ds1 copies get half the ppi);
+with another aspect ratio, as a crop (the ppi unchanged).
 
     rig = finger3d.load_rig("ds1")
     rec = finger3d.reconstruct("1_1_1_0.png", rig=rig, view="front")   # or view=0
@@ -67,15 +67,16 @@ class RigView:
         return (image_shape[1] > image_shape[0]) != (self.image_size[0] > self.image_size[1])
 
     def ppi_for(self, image_shape: tuple[int, int] | None) -> float:
-        """The ppi of a photo of ``image_shape`` (rows, cols): scaled by the width ratio when the
-        photo is a resized copy (same aspect ratio as ``image_size``), else ``input_ppi``."""
+        """The ppi of a photo of ``image_shape`` (rows, cols): scaled by the size ratio when the
+        photo is a resized copy (the aspect ratio of ``image_size``, or of it turned a quarter
+        turn), else ``input_ppi`` (a crop)."""
         if image_shape is None or self.image_size is None:
             return float(self.input_ppi)
-        w0, h0 = self.image_size
-        h, w = int(image_shape[0]), int(image_shape[1])
-        if (w, h) == (w0, h0) or abs((w / h) / (w0 / h0) - 1.0) > ASPECT_TOLERANCE:
+        long0, short0 = max(self.image_size), min(self.image_size)
+        long, short = max(image_shape[:2]), min(image_shape[:2])
+        if abs((long / short) / (long0 / short0) - 1.0) > ASPECT_TOLERANCE:
             return float(self.input_ppi)
-        return float(self.input_ppi) * w / w0
+        return float(self.input_ppi) * long / long0
 
 
 @dataclass(frozen=True)

@@ -101,6 +101,8 @@ def test_bundled_ds1_rig_and_view_lookup():
     assert front.ppi_for((512, 640)) == pytest.approx(front.input_ppi / 2)
     assert front.ppi_for((1024, 1280)) == pytest.approx(front.input_ppi)
     assert front.ppi_for((700, 500)) == pytest.approx(front.input_ppi)   # a crop
+    assert front.ppi_for((640, 512)) == pytest.approx(front.input_ppi / 2)   # turned, half size
+    assert front.ppi_for((1280, 1024)) == pytest.approx(front.input_ppi)     # turned
     with pytest.raises(ConfigError, match="no view 'top'"):
         rig.view("top")
     with pytest.raises(ConfigError, match="say which"):

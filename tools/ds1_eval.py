@@ -11,7 +11,8 @@ shipped half-size copies (assets/real/ds1, the default). ``--scale rig`` uses th
 profile, fitted on subjects 1-2 (so on those subjects it is fitted on the data it is judged on);
 ``loso`` calibrates the ppi of each view (``finger3d.calibration``) on one subject's photos and
 scores the other subject with it, both ways (the roll of the side views stays the bundled
-profile's). Prints the median genuine score and EER per view and method and writes the scores.
+profile's). Prints the median genuine score and EER per view and method (and, for ``period``,
+the period rule's scale error against the rig) and writes the figures (``--json``).
 """
 from __future__ import annotations
 
@@ -44,6 +45,34 @@ def loso_rigs(ds1: Path, base, log) -> dict:
         log(f"subject {s}: ppi per view fitted on the others: "
             + ", ".join(f"{v.name} {v.input_ppi:.1f}" for v in views))
     return rigs
+
+
+def period_rule_scale_error(ds1: Path) -> None:
+    """Print, per view, the period rule's scale against the ds1 rig profile's (median, range,
+    RMS over the photos; + = the period rule scales up more than the rig)."""
+    import warnings
+
+    import numpy as np
+
+    from finger3d.evaluation.protocols import ds1_samples
+    from finger3d.io import read_image
+    from finger3d.preprocess import preprocess
+    from finger3d.rig import load_rig
+
+    rig = load_rig("ds1")
+    photos = [s for s in ds1_samples(ds1) if s.kind == "contactless"]
+    for view in sorted({s.view for s in photos}):
+        err = []
+        for s in (s for s in photos if s.view == view):
+            img = read_image(s.image)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                implied = preprocess(img).input_ppi
+            err.append(rig.view(view).ppi_for(img.shape) / implied - 1)
+        e = np.array(err)
+        print(f"period rule vs rig, view {view}: median {100 * np.median(e):+.1f}%, range "
+              f"{100 * e.min():+.1f}..{100 * e.max():+.1f}%, RMS {100 * np.sqrt(np.mean(e ** 2)):.1f}% "
+              f"({e.size} photos)")
 
 
 def main(argv=None) -> int:
@@ -81,6 +110,8 @@ def main(argv=None) -> int:
     imp = max(res.impostor["all"][c]["max"] for c in cols)
     print(f"impostor maximum {imp:.0f}; failed samples {len(res.templates.errors)}; "
           f"{time.perf_counter() - t0:.0f} s")
+    if args.scale == "period":
+        period_rule_scale_error(args.ds1)
     if args.json:
         args.json.write_text(json.dumps({"ds1": str(args.ds1), "scale": args.scale,
                                          "median_genuine": res.median_genuine,
