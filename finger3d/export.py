@@ -137,11 +137,14 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
         input_shape=np.asarray(rec.input_shape, np.int64),
         start_xy=np.asarray(rec.start_xy, np.float64), pixel_mm=np.float64(PIXEL_MM))
 
-    if options.mesh:
+    if options.mesh:   # rec.mesh()'s arrays, written vectorised (no trimesh object, no copy)
+        from .surface.mesh import glb_bytes, mesh_arrays, ply_bytes
+
         t = time.perf_counter()
-        mesh = rec.mesh()
-        files["mesh.ply"] = mesh.export(file_type="ply")
-        files["mesh.glb"] = mesh.export(file_type="glb")
+        vertices, faces, colours = mesh_arrays(rec.depth, rec.mask, texture=rec.grey,
+                                               pixel_mm=PIXEL_MM)
+        files["mesh.ply"] = ply_bytes(vertices, faces, colours)
+        files["mesh.glb"] = glb_bytes(vertices, faces, colours)
         export_timings["mesh"] = time.perf_counter() - t
 
     if options.render:
