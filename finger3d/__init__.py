@@ -14,9 +14,11 @@ __version__ = "0.1.0"
 __all__ = [
     "__version__", "reconstruct", "Reconstruction", "PipelineConfig", "PreprocessConfig",
     "NetworkConfig", "IntegrationConfig", "UnwarpConfig", "load_rig", "Rig",
+    "reconstruct_views", "MultiViewReconstruction",
 ]
 
-_LAZY = {"reconstruct": "pipeline", "Reconstruction": "pipeline", "load_rig": "rig", "Rig": "rig"}
+_LAZY = {"reconstruct": "pipeline", "Reconstruction": "pipeline", "load_rig": "rig", "Rig": "rig",
+         "reconstruct_views": "fusion", "MultiViewReconstruction": "fusion"}
 
 
 def __getattr__(name: str):

@@ -27,6 +27,7 @@ COMMANDS = {
     "calibrate": "calibrate",
     "app": "app",
     "compare": "compare",
+    "fuse": "fuse",
 }
 
 
