@@ -108,3 +108,28 @@ def test_prior_slope_equals_ellipse_prior(name):
     new = np.clip(ellipse_prior_slope(mask), -PRIOR_MAX_SLOPE, PRIOR_MAX_SLOPE)
     assert new.dtype == np.float32 and (new[:, ~mask] == 0).all()
     np.testing.assert_allclose(new, ref, atol=2e-4)
+
+
+def test_bench_prints_the_per_photo_stage_table(monkeypatch, tmp_path, capsys):
+    """``finger3d bench``'s per-photo table: every stage row for each photo (full size with and
+    without the rig, half size, synthetic) and the issue's goals; behaviour only."""
+    from finger3d.commands import bench
+    from finger3d.config import PipelineConfig
+
+    monkeypatch.setattr(bench, "FULL_SIZE_DS1", tmp_path / "absent.png")   # half size x2
+    photos = bench.stage_photos()
+    assert [label.split(" (")[0] for label, _, _ in photos] == [
+        "full, rig ds1", "full, no rig", "half size", "synthetic"]
+    assert [rig for _, _, rig in photos] == ["ds1", None, None, None]
+    rows = [(label, bench.time_photo(img, PipelineConfig(), rig, repeats=1))
+            for label, img, rig in photos[2:]]
+    bench.print_photos(rows, 1)
+    out = capsys.readouterr().out
+    for key in bench.PHOTO_ROWS:
+        assert key in out
+    assert "reconstruction + ellipsoidal <= 10 ms" in out
+    for _, r in rows:
+        m = r["median"]
+        assert m["wall"] >= m["preprocess"] + m["network"] > 0
+        assert m["reconstruction+ellipsoidal"] == pytest.approx(
+            m["integration"] + m["unwarp:ellipsoidal"])

@@ -33,6 +33,14 @@ RUNTIMES = ("torch", "onnxruntime")
 #: half-size copies only (assets/real/ds1/raw/), used upsampled x2 when this is absent
 FULL_SIZE_DS1 = Path("/work/shared/data/ds1/raw/1/1_1_1_0.png")
 GOAL_WORKER_MB = 1500.0
+#: issue 23's goals (s, one core): the whole pipeline with the ellipsoidal unwarp on a full-size
+#: ds1 photo, reconstruction + ellipsoidal, and a warm ``finger3d run`` with every export
+GOALS_23 = {"pipeline+ellipsoidal, full size": 0.10, "reconstruction+ellipsoidal": 0.010,
+            "run with every export": 1.0}
+#: the rows of the per-photo stage table (rec.timings keys; "pp:" = preprocessing sub-stages)
+PHOTO_ROWS = ("load", "preprocess", "pp:segment", "pp:enhance", "pp:yaw", "pp:period",
+              "pp:warp", "pp:quality", "finger_check", "network", "integration",
+              "unwarp:ellipsoidal", "reconstruction+ellipsoidal", "wall")
 
 
 def default_bench_image() -> Path:
@@ -56,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{FULL_SIZE_DS1} if present, else the shipped half-size copy x2)")
     parser.add_argument("--no-runtimes", action="store_true",
                         help="skip the torch / onnxruntime network table")
+    parser.add_argument("--no-photos", action="store_true",
+                        help="skip the per-stage table of the full-size ds1 photo (rig ds1 and "
+                             "no rig), the shipped half-size copy and the synthetic sample")
+    parser.add_argument("--export-repeats", type=int, default=3,
+                        help="warm runs of reconstruct + every export (finger3d run's work, "
+                             "default 3; 0 skips it)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     add_config_arguments(parser)
 
@@ -101,6 +115,94 @@ def time_stages(image, config, repeats: int, nonparametric_repeats: int) -> dict
             secs.append(r.timings["unwarp:nonparametric"])
         out["nonparametric"] = statistics.median(secs)
     return out
+
+
+def stage_photos(full_size: Path | None = None) -> list[tuple[str, object, str | None]]:
+    """(label, image, rig) of the per-stage table: the full-size ds1 photo with the ds1 rig and
+    without a rig (where the shared data set is present, else the shipped half-size copy x2),
+    the shipped half-size copy and the synthetic sample."""
+    imgs = runtime_images(full_size)
+    full = [(label, img) for label, img in imgs if not label.startswith("synthetic")]
+    out: list[tuple[str, object, str | None]] = []
+    for label, img in full:
+        name = label.removeprefix("full size ")
+        out += [(f"full, rig ds1 ({name})", img, "ds1"), (f"full, no rig ({name})", img, None)]
+    half = default_bench_image()
+    out.append((f"half size ({half.name})", half, None))
+    out += [(f"synthetic ({label.removeprefix('synthetic ')})", img, None)
+            for label, img in imgs if label.startswith("synthetic")]
+    return out
+
+
+def time_photo(image, config, rig: str | None, repeats: int) -> dict:
+    """Median seconds per stage (and the preprocessing's sub-stages) of ``repeats`` fresh
+    ``reconstruct`` + ellipsoidal unwarp runs after one warm-up; ``wall`` is the whole."""
+    from ..pipeline import reconstruct
+
+    reconstruct(image, config, rig=rig).unwarp("ellipsoidal")          # warm-up
+    runs = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        rec = reconstruct(image, config, rig=rig)
+        rec.unwarp("ellipsoidal")
+        wall = time.perf_counter() - t0
+        pp = dict(rec.prep.timings)
+        # what preprocess() spent after its own clock stopped: the ridge-quality figure
+        pp["quality"] = max(rec.timings["preprocess"] - pp.get("total", 0.0), 0.0)
+        runs.append({**rec.timings, **{f"pp:{k}": v for k, v in pp.items()},
+                     "reconstruction+ellipsoidal": rec.timings["integration"]
+                     + rec.timings["unwarp:ellipsoidal"], "wall": wall})
+    return {"input_shape": list(rec.input_shape), "preprocessed_shape": list(rec.mask.shape),
+            "median": {k: statistics.median(r.get(k, 0.0) for r in runs) for k in PHOTO_ROWS},
+            "runs": runs}
+
+
+def print_photos(rows: list[tuple[str, dict]], repeats: int) -> None:
+    """The per-stage table, one column per photo, with the paper's and issue 23's goals."""
+    print(f"\nper stage and photo (reconstruct + ellipsoidal unwarp; median of {repeats} runs, "
+          f"ms; pp: = preprocessing sub-stages)")
+    heads = [label.split(" (")[0] for label, _ in rows]
+    width = max(14, max(len(h) for h in heads) + 2)
+    print("photos: " + "; ".join(label for label, _ in rows))
+    print(f"{'stage':<28}" + "".join(f"{h:>{width}}" for h in heads))
+    sizes = [f"{r['input_shape'][1]}x{r['input_shape'][0]} -> "
+             f"{r['preprocessed_shape'][1]}x{r['preprocessed_shape'][0]}" for _, r in rows]
+    print(f"{'input -> preprocessed px':<28}" + "".join(f"{z:>{width}}" for z in sizes))
+    for key in PHOTO_ROWS:
+        print(f"{key:<28}" + "".join(f"{r['median'][key] * 1e3:>{width}.1f}" for _, r in rows))
+    full = [r for label, r in rows if label.startswith("full")]
+    if full:
+        worst = max(r["median"]["wall"] for r in full)
+        g = GOALS_23["pipeline+ellipsoidal, full size"]
+        print(f"goal: whole pipeline with the ellipsoidal unwarp, full-size photo <= {g:.2f} s: "
+              f"{worst:.3f} s ({'met' if worst <= g else 'NOT met'}; paper "
+              f"{PAPER_SECONDS['overall']:.2f} s)")
+    rpe = max(r["median"]["reconstruction+ellipsoidal"] for _, r in rows)
+    g = GOALS_23["reconstruction+ellipsoidal"]
+    print(f"goal: reconstruction + ellipsoidal <= {g * 1e3:.0f} ms: worst photo {rpe * 1e3:.1f} ms "
+          f"({'met' if rpe <= g else 'NOT met'}; paper "
+          f"{PAPER_SECONDS['reconstruction'] + PAPER_SECONDS['unwarping']:.2f} s)")
+
+
+def time_export(image, config, rig: str | None, options, repeats: int) -> dict:
+    """Warm seconds of ``finger3d run``'s work on one photo: reconstruct + ``export_reconstruction``
+    with ``options`` into a temporary folder (median of ``repeats`` after one warm-up), and the
+    export's own timings (NBIS, mesh, total)."""
+    from ..export import export_reconstruction
+    from ..pipeline import reconstruct
+
+    walls, reports = [], []
+    with tempfile.TemporaryDirectory(prefix="finger3d-bench-export-") as tmp:
+        export_reconstruction(reconstruct(image, config, rig=rig), Path(tmp) / "warm", options)
+        for i in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            rep = export_reconstruction(reconstruct(image, config, rig=rig), Path(tmp) / f"r{i}",
+                                        options)
+            walls.append(time.perf_counter() - t0)
+            reports.append(rep["timings_s"])
+    keys = [k for k in reports[0] if k.startswith(("nbis:", "mesh", "export_total"))]
+    return {"seconds": statistics.median(walls), "runs": walls,
+            "export": {k: statistics.median(r.get(k, 0.0) for r in reports) for k in keys}}
 
 
 def runtime_images(full_size: Path | None = None) -> list[tuple[str, object]]:
@@ -280,6 +382,21 @@ def run(args: argparse.Namespace) -> int:
         runtimes = time_runtimes(runtime_images(args.full_size_image), config, args.repeats)
         print_runtimes(runtimes, args.repeats, config.network.threads)
         result["network_runtimes"] = runtimes
+    if not args.no_photos:
+        photos = [(label, time_photo(img, config, rig, args.repeats))
+                  for label, img, rig in stage_photos(args.full_size_image)]
+        print_photos(photos, args.repeats)
+        result["photos"] = dict(photos)
+    if args.export_repeats > 0:
+        label, img, rig = stage_photos(args.full_size_image)[0]
+        ex = time_export(img, config, rig, options, args.export_repeats)
+        g = GOALS_23["run with every export"]
+        parts = ", ".join(f"{k} {v:.3f}" for k, v in ex["export"].items())
+        print(f"\nfinger3d run's work, warm, {label} (reconstruct + export: "
+              f"{', '.join(options.methods)}, mesh {options.mesh}, minutiae {options.minutiae}, "
+              f"NFIQ2 {options.nfiq2}): {ex['seconds']:.3f} s median of {args.export_repeats} "
+              f"(goal <= {g:.1f} s: {'met' if ex['seconds'] <= g else 'NOT met'}); export: {parts}")
+        result["export"] = ex
     if args.batch_images > 0:
         counts = [int(c) for c in args.batch_workers.split(",") if c.strip()]
         batch = time_batch(Path(image_path), args.batch_images, counts, config, options)
