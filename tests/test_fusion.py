@@ -1,0 +1,182 @@
+"""Three-view fusion (finger3d.reconstruct_views, issue 21): known synthetic geometry, error
+messages, the CLI. Runs on a fresh clone (assets/samples, assets/real/ds1)."""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import finger3d
+from finger3d.cli import main
+from finger3d.errors import ConfigError, ImageDecodeError, InputNotFoundError
+from finger3d.evaluation.fusion import fit_motion, position_error, synthetic_geometry
+from finger3d.evaluation.verification import load_truth
+from finger3d.fusion import ViewGeometry, reconstruct_views
+from finger3d.surface.rolled import ellipse_arc_table, rolled_finger, theta_of_u
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "assets" / "samples"
+DS1 = ROOT / "assets" / "real" / "ds1" / "raw"
+ORDER = ("front", "right", "left")
+
+
+def _synthetic(finger: str = "00001"):
+    truths = [load_truth(SAMPLES / f"finger{finger}_c0_{v}.npz") for v in ORDER]
+    paths = [str(SAMPLES / f"finger{finger}_c0_{v}.png") for v in ORDER]
+    return paths, truths, synthetic_geometry(truths, ORDER)
+
+
+@pytest.fixture(scope="module")
+def fused():
+    paths, truths, geo = _synthetic()
+    return reconstruct_views(paths, geometry=geo), truths
+
+
+def test_arc_length_of_a_circle_and_its_inverse():
+    theta = np.linspace(-np.pi, np.pi, 721)
+    u = ellipse_arc_table(np.array([2.0]), np.array([2.0]), theta)[0]
+    assert np.allclose(u, 2.0 * theta, atol=1e-4)
+    q = np.array([[-3.0, 0.0, 1.5]])
+    assert np.allclose(theta_of_u(np.array([2.0]), np.array([2.0]), q, theta), q / 2.0, atol=1e-4)
+
+
+def test_rolled_finger_v_is_arc_length_along_the_centre_line():
+    h = 50
+    a = np.full(h, 8.0)
+    b = np.full(h, 6.0)
+    f = rolled_finger(a, b, np.zeros(h), np.zeros(h), 0.05)
+    assert np.isclose(f.v[h - 1], (h - 1) * 0.05)
+    g = rolled_finger(a, b, np.zeros(h), np.zeros(h), 0.05, axial_scale=2.0)
+    assert np.isclose(g.v[h - 1], 2 * (h - 1) * 0.05)
+
+
+def test_fit_motion_recovers_a_rotation():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(100, 2))
+    ang = np.radians(20)
+    r = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    r2, t, _ = fit_motion(src, src @ r.T + [3.0, -1.0])
+    assert np.allclose(r2, r, atol=1e-9) and np.allclose(t, [3.0, -1.0])
+
+
+def test_fused_print_is_500_ppi_with_every_view_contributing(fused):
+    mv, _ = fused
+    assert mv.print.ppi == 500.0
+    assert mv.print.image.dtype == np.float32 and mv.print.image.shape == mv.print.mask.shape
+    assert set(np.unique(mv.print.source_view[mv.print.mask])) == {0, 1, 2}
+    assert (mv.print.source_view[~mv.print.mask] == -1).all()
+    assert abs(sum(mv.contributions().values()) - 1.0) < 1e-6
+    assert all(c > 0.15 for c in mv.contributions().values())
+    shares = np.stack([v.weight for v in mv.views]).sum(0)
+    assert np.allclose(shares[mv.print.mask], 1.0, atol=1e-4)
+
+
+def test_fused_print_positions_match_the_exact_rolled_coordinates(fused):
+    """Known synthetic geometry: every print pixel's skin point against the truth uv (mm)."""
+    mv, truths = fused
+    pe = position_error(mv, truths)
+    # measured 0.3-0.5 mm RMS on the bundled fingers (docs/fusion.md); the goal is 0.10
+    assert pe.rms_mm < 0.7 and pe.pixels > 50_000
+    assert 0.95 < pe.scale < 1.05
+
+
+def test_forward_and_backward_maps_agree(fused):
+    """A print pixel sent to the photo by (map_x, map_y) comes back near itself through (u, v)."""
+    import cv2
+
+    mv, _ = fused
+    for v in mv.views:
+        sel = (v.weight > 0.5) & mv.print.mask
+        ys, xs = np.nonzero(sel)
+        ys, xs = ys[::97], xs[::97]
+        mx, my = v.map_x[ys, xs], v.map_y[ys, xs]
+        u = cv2.remap(np.nan_to_num(v.u, nan=-1e4), mx[None], my[None], cv2.INTER_LINEAR)[0]
+        w = cv2.remap(np.nan_to_num(v.v, nan=-1e4), mx[None], my[None], cv2.INTER_LINEAR)[0]
+        ok = (u > -1e3) & (w > -1e3)
+        err = np.hypot(u[ok] - xs[ok], w[ok] - ys[ok])
+        assert ok.mean() > 0.9 and np.median(err) < 1.5, (v.name, np.median(err))
+
+
+def test_mesh_in_mm_coloured_by_source_view(fused):
+    mv, _ = fused
+    m = mv.mesh("source")
+    assert len(m.faces) > 1000
+    ext = m.bounds[1] - m.bounds[0]
+    assert 10 < ext[0] < 25 and 15 < ext[1] < 40      # mm across and along the finger
+    assert len(np.unique(m.visual.vertex_colors[:, :3], axis=0)) == 3
+
+
+def test_missing_and_unreadable_views_name_the_view(tmp_path):
+    paths, _, geo = _synthetic()
+    with pytest.raises(ConfigError, match="view 'left' is missing"):
+        reconstruct_views({"front": paths[0], "right": paths[1]}, geometry=geo)
+    with pytest.raises(InputNotFoundError, match="view 'right'"):
+        reconstruct_views([paths[0], str(tmp_path / "nope.png"), paths[2]], geometry=geo)
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not a png")
+    with pytest.raises(ImageDecodeError, match="view 'left'"):
+        reconstruct_views([paths[0], paths[1], str(bad)], geometry=geo)
+    with pytest.raises(ConfigError, match="2 photos given"):
+        reconstruct_views(paths[:2], geometry=geo)
+
+
+def test_a_view_without_ridges_is_reported_and_left_out():
+    import cv2
+
+    paths, _, geo = _synthetic()
+    flat = cv2.GaussianBlur(cv2.imread(paths[2], cv2.IMREAD_GRAYSCALE), (0, 0), 8)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        mv = reconstruct_views([paths[0], paths[1], flat], geometry=geo)
+    assert "left" in mv.skipped and "finger check" in mv.skipped["left"]
+    assert any("view 'left' left out" in str(x.message) for x in w)
+    assert mv.print.view_names == ("front", "right")
+
+
+def test_ds1_half_size_capture_through_the_rig():
+    paths = [str(DS1 / f"1_1_1_{v}.png") for v in (0, 1, 2)]
+    mv = finger3d.reconstruct_views(paths, rig="ds1")
+    assert mv.print.view_names == ("front", "side1", "side2")
+    assert [g.angle_deg for g in mv.geometry] == [0.0, 52.0, -52.0]
+    h, w = mv.print.image.shape
+    assert 400 < h < 800 and 500 < w < 1100       # ~25 x 40 mm at 500 ppi
+    assert all(v.contribution > 0.2 for v in mv.views)
+
+
+def test_cli_fuse_writes_the_run_exports(tmp_path, capsys):
+    out = tmp_path / "o"
+    code = main(["fuse", str(DS1 / "1_2_1_0.png"), str(DS1 / "1_2_1_1.png"), str(DS1 / "1_2_1_2.png"),
+                 "--rig", "ds1", "--out", str(out), "--no-mesh"])
+    assert code == 0, capsys.readouterr().err
+    names = {p.name for p in out.iterdir()}
+    assert {"print_fused.png", "minutiae_fused.iso", "minutiae_fused.xyt", "report.json",
+            "maps.npz", "source_view.png", ".done"} <= names
+    rep = json.loads((out / "report.json").read_text())
+    assert [v["name"] for v in rep["views"]] == ["front", "side1", "side2"]
+    assert "nfiq2" in rep["print"] and rep["print"]["minutiae"] > 10
+    from PIL import Image
+
+    with Image.open(out / "print_fused.png") as im:
+        assert round(im.info["dpi"][0]) == 500
+    with np.load(out / "maps.npz") as z:
+        assert {"front_map_x", "side1_u", "side2_weight", "surface"} <= set(z.files)
+
+
+def test_cli_fuse_folder_and_missing_view(tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "cap"
+    folder.mkdir()
+    for v in (0, 1):
+        shutil.copy(DS1 / f"1_3_1_{v}.png", folder)
+    code = main(["fuse", str(folder), "--rig", "ds1", "--out", str(tmp_path / "o"), "--no-mesh",
+                 "--no-minutiae", "--no-nfiq2"])
+    err = capsys.readouterr().err
+    assert code != 0 and "view 'side2' is missing" in err and len(err.strip().splitlines()) == 1
+    shutil.copy(DS1 / "1_3_1_2.png", folder)
+    code = main(["fuse", str(folder), "--rig", "ds1", "--out", str(tmp_path / "o"), "--no-mesh",
+                 "--no-minutiae", "--no-nfiq2", "--quiet"])
+    assert code == 0
