@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from .config import PipelineConfig
-from .errors import Finger3DError, InputNotFoundError, ProcessingError
+from .errors import ConfigError, Finger3DError, InputNotFoundError, ProcessingError
 from .export import ERRORS_NAME, ExportOptions, error_record, is_done, write_errors
 from .io import IMAGE_SUFFIXES, check_writable_dir, write_json_atomic
 
@@ -36,6 +36,7 @@ class BatchItem:
 
     source: Path
     dest: Path
+    views: tuple[str, ...] | None = None   # a multi-view capture: its photos in the rig's order
 
 
 @dataclass
@@ -103,6 +104,34 @@ def list_inputs(input_dir_or_list: str | Path, out_dir: str | Path) -> list[Batc
     return items
 
 
+def list_captures(input_dir: str | Path, out_dir: str | Path, rig) -> list[BatchItem]:
+    """The multi-view captures of a folder (recursive): photos grouped by their file name less the
+    rig's view part (``view_pattern``), one output folder per capture; a capture lacking a view
+    is still listed (its processing fails naming the view)."""
+    import re
+
+    from .rig import load_rig
+
+    rig = load_rig(rig)
+    if not rig.view_pattern:
+        raise ConfigError(f"rig {rig.name!r} has no view_pattern: cannot group photos into captures")
+    groups: dict[Path, dict[str, Path]] = {}
+    for it in list_inputs(input_dir, out_dir):
+        m = re.search(rig.view_pattern, it.source.stem)
+        if not m:
+            continue
+        try:
+            name = rig.view(m.group("view")).name
+        except ConfigError:
+            continue
+        dest = it.dest.with_name(it.source.stem[:m.start()] + it.source.stem[m.end():])
+        groups.setdefault(dest, {})[name] = it.source
+    if not groups:
+        raise InputNotFoundError(f"no photos named like rig {rig.name!r}'s views", input_dir)
+    return [BatchItem(next(iter(v.values())), dest,
+                      tuple(str(v.get(n, "")) for n in rig.view_names)) for dest, v in sorted(groups.items())]
+
+
 def _inside(path: Path, folder: Path) -> bool:
     try:
         path.resolve().relative_to(folder.resolve())
@@ -160,7 +189,12 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
         result["status"] = "skipped"
     else:
         try:
-            process_image(item.source, item.dest, config, options, rig=rig, view=view)
+            if item.views is not None:   # a multi-view capture: fused
+                from .fusion_export import process_capture
+
+                process_capture(item.views, item.dest, options, rig)
+            else:
+                process_image(item.source, item.dest, config, options, rig=rig, view=view)
             result["status"] = "ok"
         except Finger3DError as err:
             result.update(status="failed", error=error_record(str(item.source), err))

@@ -119,3 +119,14 @@ def export_fused(mv, out_dir: str | Path, options: ExportOptions = ExportOptions
         raise
     return report
 
+
+
+def process_capture(views, out_dir: str | Path, options: ExportOptions = ExportOptions(),
+                    rig="ds1") -> dict:
+    """Fuse one capture (photo paths in the rig's order; "" = missing) and export it."""
+    from .fusion import reconstruct_views
+    from .rig import load_rig
+
+    rig = load_rig(rig if rig is not None else "ds1")
+    photos = {n: p for n, p in zip(rig.view_names, views) if p}
+    return export_fused(reconstruct_views(photos, rig), out_dir, options)

@@ -24,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="address of a running dask.distributed scheduler (e.g. tcp://host:8786)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--views", action="store_true",
+                        help="the folder holds multi-view captures (with --rig): fuse each capture's "
+                             "views into one print (finger3d fuse), one sub-folder per capture")
     add_config_arguments(parser)
 
 
@@ -32,8 +35,14 @@ def run(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     options = export_options_from_args(args)
-    items = list_inputs(args.inputs, args.out)
     rig, view = rig_from_args(args)
+    if args.views:
+        from ..batch import list_captures
+
+        items = list_captures(args.inputs, args.out, rig if rig is not None else "ds1")
+        rig = rig if rig is not None else "ds1"
+    else:
+        items = list_inputs(args.inputs, args.out)
     summary = run_batch(items, args.out, config, options, workers=args.workers,
                         scheduler=args.scheduler, progress=not args.no_progress, rig=rig, view=view)
     print(f"{summary.total} images: {summary.ok} written, {summary.skipped} already done, "
