@@ -15,6 +15,9 @@ it; + = the camera sits to the finger's right as in the synthetic "right" view),
 ``tip_direction`` (where the fingertip points in its photos; a photo turned a quarter turn from
 ``image_size`` reads its own). ``view_pattern`` (optional) is a
 regular expression whose ``view`` group reads the view's name or index from a file stem.
+An optional ``geometry`` block (kept as a dict, :attr:`Rig.geometry`) records the cameras'
+angles about the finger axis (``angles_deg`` per view name) as measured by
+``tools/ds1_sfs_labels.py --geometry`` (finger3d.surface.multiview).
 
 A photo of another size with the same aspect ratio (or turned a quarter turn) is taken as
 resized (its ppi scaled by the size ratio: the shipped half-size ds1 copies get half the ppi);
