@@ -4,9 +4,14 @@ no timings here).
 - the network's cells go straight to the preprocessed frame (``frame.cells_to_frame``) instead
   of being upsampled to the network frame and resized back;
 - the ellipse prior's slope is computed in float32 without its depth map
-  (``infer.ellipse_prior_slope``).
+  (``infer.ellipse_prior_slope``);
+- the preprocessing (grey, enhanced and mask warped as one image) keeps the scale, yaw and mask
+  of the revision before this work (stored reference);
+- ``finger3d bench`` prints its per-photo stage table.
 """
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,3 +138,35 @@ def test_bench_prints_the_per_photo_stage_table(monkeypatch, tmp_path, capsys):
         assert m["wall"] >= m["preprocess"] + m["network"] > 0
         assert m["reconstruction+ellipsoidal"] == pytest.approx(
             m["integration"] + m["unwarp:ellipsoidal"])
+
+
+REFERENCE = Path(__file__).parent / "data" / "preprocess_reference_issue23.npz"
+FULL_DS1 = Path("/work/shared/data/ds1/raw/1/1_1_1_0.png")
+REFERENCE_PHOTOS = {
+    "ds1_full_1_1_1_0": FULL_DS1,
+    "ds1_half_1_1_1_0": ASSETS_DIR / "real" / "ds1" / "raw" / "1_1_1_0.png",
+    "ds1_half_1_2_1_0": ASSETS_DIR / "real" / "ds1" / "raw" / "1_2_1_0.png",
+    "synthetic_finger00000_c0_front": SAMPLES / "finger00000_c0_front.png",
+    "synthetic_finger00001_c0_left": SAMPLES / "finger00001_c0_left.png",
+}
+
+
+@pytest.mark.parametrize("key", list(REFERENCE_PHOTOS))
+def test_preprocessing_matches_the_reference_before_the_speed_work(key):
+    """Scale within 1%, yaw within 0.5 deg and input-frame mask IoU >= 0.99 against the
+    preprocessing of revision 66ee475 (before issue 23's speed work), stored in tests/data."""
+    from finger3d.config import PreprocessConfig
+    from finger3d.io import load_image
+    from finger3d.preprocess import preprocess
+
+    path = REFERENCE_PHOTOS[key]
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+    ref = np.load(REFERENCE)
+    p = preprocess(load_image(path)[0], PreprocessConfig())
+    assert p.scale == pytest.approx(float(ref[f"{key}__scale"]), rel=0.01)
+    assert abs(p.yaw_deg - float(ref[f"{key}__yaw"])) <= 0.5
+    shape = tuple(ref[f"{key}__shape"])
+    mask = np.unpackbits(ref[f"{key}__mask"])[: shape[0] * shape[1]].reshape(shape).astype(bool)
+    iou = (mask & p.input_mask).sum() / (mask | p.input_mask).sum()
+    assert iou >= 0.99
