@@ -61,6 +61,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", required=True, help="git revision to compare with")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (the network's: 1)")
+    ap.add_argument("--export-repeats", type=int, default=3,
+                    help="also time reconstruct + every export (finger3d run's work, default "
+                         "options) on the full-size photo with the rig; 0 skips it")
     args = ap.parse_args(argv)
     import cv2
 
@@ -93,6 +96,30 @@ def main(argv=None) -> int:
                        for k, v in runs.items()}
                 ratio = med["now"] / med["baseline"] if med["baseline"] > 0 else float("nan")
                 print(f"{row:<22}{med['baseline']:>10.1f}{med['now']:>10.1f}{ratio:>8.2f}")
+        if args.export_repeats > 0 and FULL.exists():
+            secs = {k: [] for k in pkgs}
+            parts = {k: [] for k in pkgs}
+            out = tmp / "exports"
+            for i in range(args.export_repeats + 1):               # the first is the warm-up
+                for k, pkg in pkgs.items():
+                    from importlib import import_module
+
+                    export = import_module(f"{pkg.__name__}.export")
+                    t0 = time.perf_counter()
+                    rec = pkg.reconstruct(str(FULL), rig="ds1")
+                    rep = export.export_reconstruction(rec, out / f"{k}{i}", export.ExportOptions())
+                    if i:
+                        secs[k].append(time.perf_counter() - t0)
+                        parts[k].append(rep["timings_s"])
+            print(f"\nreconstruct + every export (ellipsoidal print, NBIS minutiae + NFIQ2, "
+                  f"mesh, maps, report), full size with the rig, median of {args.export_repeats}, ms")
+            print(f"{'stage':<22}{'baseline':>10}{'now':>10}{'ratio':>8}")
+            keys = [k for k in parts["now"][0] if k.startswith(("nbis", "mesh", "export_total"))]
+            for key in keys + ["whole"]:
+                med = {k: statistics.median(secs[k] if key == "whole" else
+                                            [r.get(key, 0.0) for r in parts[k]]) * 1e3 for k in pkgs}
+                print(f"{key:<22}{med['baseline']:>10.1f}{med['now']:>10.1f}"
+                      f"{med['now'] / med['baseline']:>8.2f}")
         load1 = os.getloadavg()
         print(f"\nload average at the end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     finally:

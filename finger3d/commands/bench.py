@@ -40,7 +40,7 @@ GOALS_23 = {"pipeline+ellipsoidal, full size": 0.10, "reconstruction+ellipsoidal
 #: the rows of the per-photo stage table (rec.timings keys; "pp:" = preprocessing sub-stages)
 PHOTO_ROWS = ("load", "preprocess", "pp:segment", "pp:enhance", "pp:yaw", "pp:period",
               "pp:warp", "pp:quality", "finger_check", "network", "integration",
-              "unwarp:ellipsoidal", "reconstruction+ellipsoidal", "wall")
+              "unwarp:ellipsoidal", "reconstruction+ellipsoidal", "wall", "cpu")
 
 
 def default_bench_image() -> Path:
@@ -142,16 +142,16 @@ def time_photo(image, config, rig: str | None, repeats: int) -> dict:
     reconstruct(image, config, rig=rig).unwarp("ellipsoidal")          # warm-up
     runs = []
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rec = reconstruct(image, config, rig=rig)
         rec.unwarp("ellipsoidal")
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         pp = dict(rec.prep.timings)
         # what preprocess() spent after its own clock stopped: the ridge-quality figure
         pp["quality"] = max(rec.timings["preprocess"] - pp.get("total", 0.0), 0.0)
         runs.append({**rec.timings, **{f"pp:{k}": v for k, v in pp.items()},
                      "reconstruction+ellipsoidal": rec.timings["integration"]
-                     + rec.timings["unwarp:ellipsoidal"], "wall": wall})
+                     + rec.timings["unwarp:ellipsoidal"], "wall": wall, "cpu": cpu})
     return {"input_shape": list(rec.input_shape), "preprocessed_shape": list(rec.mask.shape),
             "median": {k: statistics.median(r.get(k, 0.0) for r in runs) for k in PHOTO_ROWS},
             "runs": runs}
@@ -160,13 +160,13 @@ def time_photo(image, config, rig: str | None, repeats: int) -> dict:
 def print_photos(rows: list[tuple[str, dict]], repeats: int) -> None:
     """The per-stage table, one column per photo, with the paper's and issue 23's goals."""
     print(f"\nper stage and photo (reconstruct + ellipsoidal unwarp; median of {repeats} runs, "
-          f"ms; pp: = preprocessing sub-stages)")
+          f"ms; pp: = preprocessing sub-stages; cpu = process CPU of the whole run)")
     heads = [label.split(" (")[0] for label, _ in rows]
-    width = max(14, max(len(h) for h in heads) + 2)
+    sizes = [f"{r['input_shape'][1]}x{r['input_shape'][0]}>"
+             f"{r['preprocessed_shape'][1]}x{r['preprocessed_shape'][0]}" for _, r in rows]
+    width = max(14, max(len(h) for h in heads + sizes) + 2)
     print("photos: " + "; ".join(label for label, _ in rows))
     print(f"{'stage':<28}" + "".join(f"{h:>{width}}" for h in heads))
-    sizes = [f"{r['input_shape'][1]}x{r['input_shape'][0]} -> "
-             f"{r['preprocessed_shape'][1]}x{r['preprocessed_shape'][0]}" for _, r in rows]
     print(f"{'input -> preprocessed px':<28}" + "".join(f"{z:>{width}}" for z in sizes))
     for key in PHOTO_ROWS:
         print(f"{key:<28}" + "".join(f"{r['median'][key] * 1e3:>{width}.1f}" for _, r in rows))
