@@ -77,7 +77,8 @@ class ViewGeometry:
 class FusionConfig:
     """Parameters of the fusion (lengths in mm unless said otherwise)."""
 
-    weight_power: float = 12.0        # weight ~ cos(viewing angle) ** weight_power (narrow seams)
+    weight_power: float = 30.0        # weight ~ cos(viewing angle) ** weight_power (narrow seams;
+                                      # ds1 median genuine 96 at 30, 86 at 12, docs/fusion.md)
     min_cos: float = 0.26             # skin seen more obliquely than ~75 deg is not used
     feather_mm: float = 1.2           # weight ramps in over this distance from a silhouette edge
     sharpness_power: float = 1.0      # weight ~ (ridge contrast / median) ** sharpness_power
