@@ -82,6 +82,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ds1", type=Path, default=ROOT / "assets" / "real" / "ds1")
     ap.add_argument("--scale", choices=("rig", "loso", "period"), default="rig")
+    ap.add_argument("--rig", default="ds1", help="the rig profile for rig / loso (name or JSON file)")
     ap.add_argument("--methods", default="raw,ellipsoidal,cylindrical,rotate,rotate+unwarp")
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: this process)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
@@ -90,9 +91,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rig = None
     if args.scale == "rig":
-        rig = load_rig("ds1")
+        rig = load_rig(args.rig)
     elif args.scale == "loso":
-        base = load_rig("ds1")
+        base = load_rig(args.rig)
         # calibrated at the photos' size: image_size must describe them
         rig = V.RigBySubject(loso_rigs(args.ds1, base, log), base)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
