@@ -150,7 +150,7 @@ def capture_errors(truth_maps: dict[str, np.ndarray], rec):
 
 
 def display_mesh(depth: np.ndarray, mask: np.ndarray, texture: np.ndarray | None = None,
-                 max_vertices: int = 60_000):
+                 max_vertices: int = 30_000):
     """A mesh (mm) of a depth map for the 3D view, from ``finger3d.surface.mesh.depth_to_mesh``.
 
     The map is subsampled by the smallest integer step that keeps at most ``max_vertices``

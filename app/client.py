@@ -52,6 +52,7 @@ class AppOptions:
     max_upload_bytes: int = 20 * 1024 * 1024
     max_megapixels: float = 50.0
     base_config: PipelineConfig = PipelineConfig()
+    compare_methods: tuple[str, ...] | None = None  # unwarps compared with the reference (None: all)
 
 
 def load_source(sample: Sample, image: np.ndarray | None = None) -> Source:
@@ -318,7 +319,8 @@ class ClientApp:
             return
         result = finish_stages(result, self._methods(), lambda r, stage: self._emit(gen, r, stage),
                                cancelled=lambda: not self.session.is_current(gen),
-                               compare_pool=self.compare_pool)
+                               compare_pool=self.compare_pool,
+                               compare_methods=self.options.compare_methods)
         if result is not None:
             self.cache.put(key, result)
 
@@ -332,7 +334,7 @@ class ClientApp:
                 self._show(result, stage)
                 return
             method = stage.split(":", 1)[1] if ":" in stage else None
-            if stage.startswith(("busy:", "print:")) or stage == "figures":
+            if stage.startswith(("busy:", "print:")):
                 self._redraw_prints(only=method)
                 if stage.startswith("print:"):
                     self.controls.show_estimated_roll(adapter.roll_of(result.rec))
@@ -342,6 +344,8 @@ class ClientApp:
                         self.controls.show_estimated_roll(adapter.roll_of(result.rec))
             elif stage == "heatmaps":
                 self.heatmaps.content = heatmap_panels.heatmaps_html(result)
+            elif stage == "figures":
+                self._redraw_scores()
             elif stage.startswith("compare:"):
                 self._redraw_scores()
                 if method == self.compare_method.value:
@@ -349,6 +353,8 @@ class ClientApp:
             self.timings.content = panels.timings_html(result)
             label = result.source.sample.label
             if stage == "done":
+                self._redraw_scores()
+                self._redraw_compare()
                 self.progress.animated = False
                 self.progress.value = 100.0
                 self.set_status(f"{label}: done in {result.wall_seconds:.1f} s ({len(result.unwarps)} "
@@ -362,12 +368,12 @@ class ClientApp:
         self.controls.show_estimated_yaw(adapter.yaw_of(result.rec))
         self.maps.content = panels.maps_html(result, 2)
         self._redraw_prints()
+        self._redraw_scene()
         self._redraw_scores()
         self._redraw_compare()
         self.heatmaps.content = heatmap_panels.heatmaps_html(result)
         self.errors.content = panels.errors_html(result, 2)
         self.timings.content = panels.timings_html(result)
-        self._redraw_scene()
         if stage == "cached":
             self.controls.show_estimated_roll(adapter.roll_of(result.rec))
             self.progress.animated = False

@@ -36,7 +36,7 @@ def summary_table(result: Result | None) -> str:
         out = card.outcome
         c = None if out is None else out.comparison
         if c is None:
-            state = "comparing…" if out is None else f"failed: {out.error}"
+            state = ("not compared" if result.done else "comparing…") if out is None else f"failed: {out.error}"
             rows.append(f'<tr data-method="{html.escape(method)}"><td>{UNWARP_TITLES[method]}</td>'
                         f'<td colspan="6" style="color:#888">{html.escape(state)}</td></tr>')
             continue
@@ -65,7 +65,7 @@ def comparison_html(result: Result | None, method: str, view: str, alpha: float)
     card = result.unwarps.get(method)
     title = UNWARP_TITLES.get(method, method)
     if card is None or card.outcome is None:
-        return note(f"{title}: comparing with the reference…")
+        return note(f"{title}: " + ("not compared" if result.done else "comparing with the reference…"))
     c = card.outcome.comparison
     if c is None:
         return note(f"{title}: comparison failed ({card.outcome.error})")

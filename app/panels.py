@@ -158,7 +158,14 @@ def _fmt_optional(value, fmt: str, missing: str = "n/a") -> str:
     return missing if value is None or (isinstance(value, float) and math.isnan(value)) else fmt.format(value)
 
 
-PRINT_BOX_PX = 300  # height of a print's picture box: the grid keeps its size while it fills
+PRINT_BOX_PX = 300      # height of a print's picture box: the grid keeps its size while it fills
+PRINT_DISPLAY_PX = 450  # prints are sent at most this tall (1.5x the box; full size: downloads)
+
+
+def fit_height(rgb: np.ndarray, max_height: int) -> np.ndarray:
+    """Shrink (never enlarge) so the height is at most ``max_height`` px."""
+    h, w = rgb.shape[:2]
+    return rgb if h <= max_height else imaging.fit_width(rgb, max(1, round(w * max_height / h)))
 
 
 def _cell(method: str, run: int, state: str, body: str, lines: tuple[str, ...] = ()) -> str:
@@ -195,12 +202,11 @@ def unwarp_cells(result: Result | None, methods: tuple[str, ...], minutiae: bool
             cells.append(_cell(method, run, "failed", _placeholder(f"failed: {card.error or ''}", "#b00")))
             continue
         if minutiae not in card.pictures:
-            card.pictures[minutiae] = imaging.data_uri(unwarp_picture(card, minutiae))
+            picture = fit_height(unwarp_picture(card, minutiae), PRINT_DISPLAY_PX)
+            card.pictures[minutiae] = imaging.data_uri(picture)
         img = (f'<img alt="{html.escape(UNWARP_TITLES.get(method, method))}" src="{card.pictures[minutiae]}" '
                f'style="max-width:100%;max-height:100%;object-fit:contain"/>')
-        lines = (f"500 ppi; scale: {source}",
-                 f"{card.seconds:.2f} s; period spread {_fmt_optional(card.spread, '{:.3f}', '…')}"
-                 + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
+        lines = (f"500 ppi; scale: {source}", f"unwarped in {card.seconds:.2f} s")
         cells.append(_cell(method, run, "ready", img, lines))
     return cells
 
@@ -211,6 +217,14 @@ def unwarps_html(result: Result | None, methods: tuple[str, ...], minutiae: bool
     return grid(unwarp_cells(result, methods, minutiae), columns or max(1, len(methods)))
 
 
+def figures_line(card: UnwarpCard | None) -> str:
+    """One print's own figures: ridge-period spread and minutiae count (once measured)."""
+    if card is None or card.image is None or (card.spread is None and card.minutiae is None):
+        return ""
+    return (f"period spread {_fmt_optional(card.spread, '{:.3f}')}"
+            + (f"; {len(card.minutiae)} minutiae" if card.minutiae is not None else ""))
+
+
 def score_line(card: UnwarpCard | None, result: Result | None) -> str:
     """One print's figures against the reference: NBIS score, residual RMS and p90 (mm)."""
     if result is None or result.reference is None:
@@ -219,7 +233,7 @@ def score_line(card: UnwarpCard | None, result: Result | None) -> str:
         return ""
     out = card.outcome
     if out is None:
-        return "comparing with the reference…"
+        return "not compared" if result.done else "comparing with the reference…"
     if out.comparison is None:
         return f"comparison failed: {out.error}"
     c = out.comparison
@@ -230,9 +244,12 @@ def score_line(card: UnwarpCard | None, result: Result | None) -> str:
 def scores_html(result: Result | None, methods: tuple[str, ...]) -> str:
     """A row of score lines aligned under the prints of :func:`unwarps_html`."""
     run = result.run if result is not None else 0
-    cells = [f'<div data-panel="score-{html.escape(m)}" data-run="{run}" style="font-size:12px;'
-             f'line-height:1.3;color:#113">{html.escape(score_line(result.unwarps.get(m) if result else None, result))}</div>'
-             for m in methods]
+    cells = []
+    for m in methods:
+        card = result.unwarps.get(m) if result is not None else None
+        lines = "".join(f"<div>{html.escape(t)}</div>" for t in (figures_line(card), score_line(card, result)) if t)
+        cells.append(f'<div data-panel="score-{html.escape(m)}" data-run="{run}" style="font-size:12px;'
+                     f'line-height:1.3;color:#113">{lines}</div>')
     return grid(cells, max(1, len(methods)))
 
 

@@ -25,6 +25,8 @@ from .scale import ScaleChoice
 
 #: the print stages in the order they run; the non-parametric one (slowest) last
 PRINT_STAGES = (("raw", "cylindrical", "ellipsoidal"), ("rotate", "rotate+unwarp"), ("nonparametric",))
+#: the slow print whose panel shows a busy mark while it is computed (the others take ~0.1 s)
+BUSY_MARKED = ("nonparametric",)
 #: the four prints the product names (compared first)
 NAMED = ("raw", "cylindrical", "ellipsoidal", "nonparametric")
 
@@ -246,18 +248,20 @@ def reconstruct_stage(source: Source, config: PipelineConfig, previous: Result |
 
 
 def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
-                  cancelled: Callable[[], bool], compare_pool: Executor | None = None
-                  ) -> Result | None:
+                  cancelled: Callable[[], bool], compare_pool: Executor | None = None,
+                  compare_methods: tuple[str, ...] | None = None) -> Result | None:
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
     ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"figures"``,
-    ``"compare:<method>"``, ``"done"``. Returns None when ``cancelled()`` became true."""
+    ``"compare:<method>"`` (for ``compare_methods``, default all), ``"done"``. Returns None
+    when ``cancelled()`` became true."""
     rec = result.rec
     for group in PRINT_STAGES:
         for method in (m for m in group if m in methods):
             if cancelled():
                 return None
             result.busy.add(method)
-            emit(result, f"busy:{method}")
+            if method in BUSY_MARKED:
+                emit(result, f"busy:{method}")
             result.unwarps[method] = unwarp_card(rec, method, result.truth_maps)
             result.busy.discard(method)
             result.wall_seconds = time.perf_counter() - result.started
@@ -272,7 +276,7 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
             return None
         measure_card(card)
     emit(result, "figures")
-    if not compare_all(result, result.reference, emit, cancelled, compare_pool):
+    if not compare_all(result, result.reference, emit, cancelled, compare_pool, compare_methods):
         return None
     result.wall_seconds = time.perf_counter() - result.started
     result.done = True
@@ -281,16 +285,18 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
 
 
 def compare_all(result: Result, reference: ReferencePrint | None, emit: Emit,
-                cancelled: Callable[[], bool], pool: Executor | None = None) -> bool:
-    """Compare every print of ``result`` with ``reference`` (the four named prints first),
-    on ``pool`` when given (two at a time), emitting ``"compare:<method>"`` after each.
+                cancelled: Callable[[], bool], pool: Executor | None = None,
+                methods: tuple[str, ...] | None = None) -> bool:
+    """Compare the prints of ``result`` (``methods``, default all) with ``reference`` (the four
+    named prints first), on ``pool`` when given, emitting ``"compare:<method>"`` after each.
     Returns False when cancelled."""
     result.reference = reference
     for card in result.unwarps.values():
         card.outcome = None
     if reference is None:
         return not cancelled()
-    order = sorted((m for m, c in result.unwarps.items() if c.image is not None),
+    order = sorted((m for m, c in result.unwarps.items()
+                    if c.image is not None and (methods is None or m in methods)),
                    key=lambda m: (m not in NAMED, m))
 
     def one(method: str) -> None:

@@ -6,6 +6,7 @@ comparisons with a reference print go to a second, small pool (two at a time).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -16,6 +17,18 @@ from .client import AppOptions, ClientApp
 from .samples import Sample, gallery
 
 log = logging.getLogger(__name__)
+
+
+COMPARE_NICE = 10  # comparisons run at a lower CPU priority than the interactive stages
+
+
+def lower_priority(nice: int = COMPARE_NICE) -> None:
+    """Lower the calling thread's CPU priority (Linux: per-thread nice), so a slow comparison
+    still running from an older run does not delay the maps and prints of a newer one."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+    except (AttributeError, OSError):  # not Linux, or not allowed: keep the priority
+        pass
 
 
 class FingerApp:
@@ -31,7 +44,8 @@ class FingerApp:
             self.gallery = [self.initial] + self.gallery
         self.pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="finger3d-run")
         self.compare_pool = ThreadPoolExecutor(max_workers=compare_workers,
-                                               thread_name_prefix="finger3d-compare")
+                                               thread_name_prefix="finger3d-compare",
+                                               initializer=lower_priority)
         self.cache = ResultCache(8)
         self.clients: dict[int, ClientApp] = {}
         self._lock = threading.Lock()

@@ -44,8 +44,10 @@ def app_server():
     from finger3d.config import PipelineConfig, UnwarpConfig
 
     base = PipelineConfig(unwarp=UnwarpConfig(nonparametric_iterations=20))  # keep runs short
-    srv = FingerApp("127.0.0.1", _free_port(), options=AppOptions(max_upload_bytes=UPLOAD_LIMIT,
-                                                                  base_config=base), workers=4)
+    # one comparison per run (not six) keeps the file within a few minutes on two cores
+    options = AppOptions(max_upload_bytes=UPLOAD_LIMIT, base_config=base,
+                         compare_methods=("ellipsoidal",))
+    srv = FingerApp("127.0.0.1", _free_port(), options=options, workers=4)
     assert srv.initial is not None, "no bundled sample to start with"
     yield srv
     srv.stop()
@@ -105,8 +107,7 @@ def _wait_done(page, timeout: float = RUN_TIMEOUT_S) -> str:
         loc = page.locator('[data-role="status"]')
         if loc.count():
             text = loc.first.inner_text()
-            if "done in" in text and page.locator(
-                    '[data-panel="unwarp-rotate+unwarp"] img').count():
+            if "done in" in text:
                 page.wait_for_timeout(SETTLE_S * 1000)
                 if page.locator('[data-role="status"]').count() and \
                         page.locator('[data-role="status"]').first.inner_text() == text:
@@ -175,40 +176,238 @@ def _session_of(app_server, index: int = -1):
 def test_page_loads_with_controls(page, app_server):
     _close_notifications(page)
     page.screenshot(path=str(ARTIFACTS / "app-loaded.png"))
-    for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Target period (px)",
-                  "Central disk frac.", "Period estimator", "Whole-finger refiner", "Integration", "Non-param. iters", "Mesh colour"):
+    for label in ("Yaw (deg)", "Segmentation thr.", "CLAHE clip", "CLAHE tiles", "Scale", "Rig view",
+                  "Input ppi", "Central disk frac.", "Period estimator", "Whole-finger refiner",
+                  "Integration", "Non-param. iters", "Mesh colour", "Reference", "Reference ppi"):
         assert page.get_by_text(label, exact=True).count() >= 1, label
     assert page.locator("[role=slider]").count() >= 6
-    for name in ("Load sample", "Upload photo", "Reset parameters", "Mesh (PLY)", "Mesh (GLB)",
-                 "Unwarped prints (ZIP)", "Report (JSON)"):
+    for name in ("Load sample", "Upload photo", "Upload reference print", "Reset parameters"):
         assert page.get_by_role("button", name=name).count() == 1, name
     for method in ("raw", "cylindrical", "ellipsoidal", "nonparametric", "rotate", "rotate+unwarp"):
+        if method == "rotate":
+            _click_tab(page, "Rotate")   # the rotate pair is a click away
         pix = _panel_pixels(page, f"unwarp-{method}")
         assert pix.shape[0] > 100 and pix.std() > 5, method  # a print, not a blank
+    _click_tab(page, "Prints")
     assert page.locator('[data-panel="timings"]').count() == 1
-    assert "preprocess" in page.locator('[data-panel="timings"]').inner_text()
 
 
-def test_yaw_slider_changes_unwarps(page, app_server):
-    before = {m: _panel_pixels(page, f"unwarp-{m}") for m in ("ellipsoidal", "rotate+unwarp")}
+def _click_tab(page, name: str) -> None:
+    page.get_by_role("tab", name=name).click()
+    page.wait_for_timeout(300)
+
+
+def _inside_viewport(page, selector: str) -> bool:
+    box = page.locator(selector).first.bounding_box()
+    vp = page.viewport_size
+    return (box is not None and box["width"] > 50 and box["height"] > 50 and box["x"] >= 0
+            and box["y"] >= 0 and box["x"] + box["width"] <= vp["width"]
+            and box["y"] + box["height"] <= vp["height"])
+
+
+def test_four_named_prints_in_view_at_1600x1000(page):
+    """raw, cylindrical, ellipsoidal, non-parametric side by side without scrolling; rotate and
+    rotate+unwarp one click away (their tab); each print says its ppi and scale source."""
+    _click_tab(page, "Prints")
+    assert page.viewport_size == {"width": 1600, "height": 1000}
+    assert page.evaluate("() => window.scrollY") == 0
+    for method in ("raw", "cylindrical", "ellipsoidal", "nonparametric"):
+        sel = f'[data-panel="unwarp-{method}"] img'
+        assert _inside_viewport(page, sel), (method, page.locator(sel).first.bounding_box())
+        text = page.locator(f'[data-panel="unwarp-{method}"]').inner_text()
+        assert "500 ppi; scale: ridge period" in text, text
+    tops = [page.locator(f'[data-panel="unwarp-{m}"]').first.bounding_box()["y"]
+            for m in ("raw", "cylindrical", "ellipsoidal", "nonparametric")]
+    assert max(tops) - min(tops) < 5  # one row
+    assert not page.locator('[data-panel="unwarp-rotate"] img').first.is_visible()
+    _click_tab(page, "Rotate")
+    for method in ("rotate", "rotate+unwarp"):
+        assert _inside_viewport(page, f'[data-panel="unwarp-{method}"] img'), method
+    _click_tab(page, "Prints")
+    page.screenshot(path=str(ARTIFACTS / "app-prints-1600x1000.png"))
+
+
+def test_3d_view_fills_its_pane(page):
+    """The camera is framed on the finger: the mesh spans most of the 3D pane's width or height."""
+    _close_notifications(page)
+    shot = _canvas_shot(page, ARTIFACTS / "app-3d-framed.png")
+    grey = shot.mean(2)
+    background = np.median(np.concatenate([grey[:5].ravel(), grey[-5:].ravel()]))
+    rows = np.nonzero((np.abs(grey - background) > 25).mean(1) > 0.05)[0]
+    cols = np.nonzero((np.abs(grey - background) > 25).mean(0) > 0.05)[0]
+    assert rows.size and cols.size
+    span = max((rows[-1] - rows[0]) / grey.shape[0], (cols[-1] - cols[0]) / grey.shape[1])
+    assert span > 0.6, span
+
+
+def _slider(page, label: str):
+    return page.locator("div").filter(has=page.get_by_text(label, exact=True)) \
+        .filter(has=page.locator("[role=slider]")).last
+
+
+def test_yaw_override_beyond_60_deg_changes_unwarps(page, app_server):
+    """The yaw slider spans the full circle: an override of 97 deg reaches the config."""
+    before = {m: _panel_pixels(page, f"unwarp-{m}") for m in ("ellipsoidal", "nonparametric")}
     session = _session_of(app_server, 0)
     old_result = session.result
     _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-before.png")
-    slider = page.locator('[role=slider][aria-valuemin="-60"]')
-    slider.focus()
-    for _ in range(6):
-        slider.press("ArrowRight")
+    slider = page.locator('[role=slider][aria-valuemin="-180"]').first
+    assert slider.get_attribute("aria-valuemax") == "180"
+    field = _slider(page, "Yaw (deg)").locator("input").last
+    field.fill("97")
+    field.press("Enter")
     _wait_new_result(page, session, old_result)
-    # the presses may arrive as several bursts: wait for the run of the slider's last value
-    target = float(slider.get_attribute("aria-valuenow"))
     t0 = time.time()
-    while session.result.config.preprocess.yaw_deg != target and time.time() - t0 < RUN_TIMEOUT_S:
+    while session.result.config.preprocess.yaw_deg != 97.0 and time.time() - t0 < RUN_TIMEOUT_S:
         page.wait_for_timeout(250)
     _wait_done(page)
-    assert session.result.config.preprocess.yaw_deg == target  # the override reached the config
+    assert session.result.config.preprocess.yaw_deg == 97.0  # the override reached the config
+    assert slider.get_attribute("aria-valuenow") == "97"
     _panel_shot(page, "unwarp-ellipsoidal", ARTIFACTS / "app-unwarp-after.png")
     for m, old in before.items():
         assert _differ(old, _panel_pixels(page, f"unwarp-{m}")) > 2.0, m
+
+
+def _wait_page(page, script: str, arg=None, timeout: float = RUN_TIMEOUT_S) -> None:
+    """Wait (in the page, every animation frame) until ``script(arg)`` is true; on a timeout,
+    say what the prints and the status showed."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        page.wait_for_function(script, arg=arg, polling="raf", timeout=timeout * 1000)
+    except PlaywrightTimeout:
+        states = page.evaluate("() => [...document.querySelectorAll('[data-panel^=unwarp-]')]"
+                               ".map(e => e.getAttribute('data-panel') + ':' + e.getAttribute('data-run')"
+                               " + ':' + e.getAttribute('data-state'))")
+        raise AssertionError(f"timed out: {script!r} ({arg}); prints {states}; "
+                             f"status {_status(page)!r}") from None
+
+
+def _runs_on_page(page) -> dict[str, str]:
+    """data-run of every tagged panel (maps, prints, score lines)."""
+    return page.evaluate("() => Object.fromEntries([...document.querySelectorAll('[data-run]')]"
+                         ".map(e => [e.getAttribute('data-panel') || '?', e.getAttribute('data-run')]))")
+
+
+def test_slider_move_pushes_results_progressively(page, app_server):
+    """After a CLAHE slider move: the first panel of the new run shows quickly, all six prints
+    follow, and no panel of the older run remains. Times (s, from the key press, in the page)
+    go to test-artifacts/app-latency.json; the goals (0.5 s / 2 s) are reported, not asserted,
+    on this shared machine."""
+    import json
+
+    session = _session_of(app_server, 0)
+    slider = _slider(page, "CLAHE clip").locator("[role=slider]").first
+    first, all_six = [], []
+    for i in range(3):
+        _wait_done(page)
+        old = session.result.run
+        slider.focus()
+        t0 = time.perf_counter()
+        slider.press("ArrowRight" if i % 2 == 0 else "ArrowLeft")
+        _wait_page(page,
+                   "old => [...document.querySelectorAll('[data-panel=maps], [data-panel^=unwarp-]')]"
+                   ".some(e => e.getAttribute('data-run') !== String(old))", old)
+        first.append(time.perf_counter() - t0)
+        _wait_page(page,  # the four prints in view (the rotate pair is on its own tab)
+                   "old => { const c = ['raw', 'cylindrical', 'ellipsoidal', 'nonparametric'].map(m =>"
+                   " document.querySelector(`[data-panel='unwarp-${m}']`)).filter(e => e);"
+                   " return c.length === 4 && c.every(e => e.getAttribute('data-run') !== String(old)"
+                   " && e.getAttribute('data-state') === 'ready'); }", old)
+        all_six.append(time.perf_counter() - t0)  # non-parametric is last: all six are done
+        assert all(m in session.result.unwarps for m in ("rotate", "rotate+unwarp"))
+        _wait_done(page)
+        runs = _runs_on_page(page)
+        current = str(session.result.run)
+        assert set(runs.values()) == {current}, runs  # no stale panel remains
+    stats = {"first_update_s": first, "all_six_prints_s": all_six,
+             "median_first_update_s": float(np.median(first)),
+             "median_all_six_prints_s": float(np.median(all_six))}
+    (ARTIFACTS / "app-latency.json").write_text(json.dumps(stats, indent=2))
+    assert stats["median_first_update_s"] < 10.0 and stats["median_all_six_prints_s"] < 30.0, stats
+
+
+def test_busy_mark_on_the_nonparametric_panel(page, app_server):
+    """While the non-parametric unwarp runs, its own panel carries the busy mark."""
+    session = _session_of(app_server, 0)
+    _wait_done(page)
+    old = session.result.run
+    field = page.get_by_text("Non-param. iters", exact=True).locator("xpath=following::input[1]")
+    field.fill("200")   # the default: slow enough to be seen
+    field.press("Enter")
+    _wait_page(page,
+               "old => { const e = document.querySelector('[data-panel=unwarp-nonparametric]');"
+               " return e && e.getAttribute('data-run') !== String(old)"
+               " && e.getAttribute('data-state') === 'busy'; }", old)
+    assert "computing" in page.locator('[data-panel="unwarp-nonparametric"]').inner_text()
+    _wait_done(page)
+    assert session.result.config.unwarp.nonparametric_iterations == 200
+
+
+def _pick(page, label: str, option: str) -> None:
+    """Choose ``option`` in the Mantine select labelled ``label``."""
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def test_scale_control_sets_the_scale_source(page, app_server):
+    """Typing a ppi selects the ppi scale: the prints say "scale: ppi"."""
+    session = _session_of(app_server, 0)
+    _wait_done(page)
+    old_result = session.result
+    field = page.get_by_text("Input ppi", exact=True).locator("xpath=following::input[1]")
+    field.fill("700")
+    field.press("Enter")
+    _wait_new_result(page, session, old_result)
+    t0 = time.time()
+    while session.result.rec.scale_source != "ppi" and time.time() - t0 < RUN_TIMEOUT_S:
+        page.wait_for_timeout(250)
+    _wait_done(page)
+    assert session.result.rec.input_ppi == pytest.approx(700.0)
+    assert "500 ppi; scale: ppi" in page.locator('[data-panel="unwarp-raw"]').inner_text()
+    assert "scale: ppi, 700 ppi on the finger" in session.result.html["maps2"]
+
+
+def test_reference_upload_gives_score_and_residual(page, app_server):
+    """Uploading a contact print: the NBIS score and the residual heatmap's RMS are on the page."""
+    import re
+
+    session = _session_of(app_server, 0)
+    _wait_done(page)
+    contact = session.source.sample.reference
+    assert contact is not None, "the first sample has a contact print"
+    old_result = session.result
+    t0 = time.perf_counter()
+    page.locator("input[type=file]").nth(1).set_input_files(str(contact))
+    _wait_new_result(page, session, old_result)
+    _wait_done(page)
+    elapsed = time.perf_counter() - t0
+    assert session.result.reference.origin == "upload"
+    _click_tab(page, "Compare")
+    _pick(page, "Print", "ellipsoidal")
+    page.locator('[data-panel="compare-score-ellipsoidal"]').wait_for(timeout=30000)
+    score = int(page.locator('[data-panel="compare-score-ellipsoidal"] [data-field="score"]').inner_text())
+    rms = float(page.locator('[data-panel="compare-score-ellipsoidal"] [data-field="rms"]').inner_text())
+    card = session.result.unwarps["ellipsoidal"].outcome.comparison
+    assert score == card.score and rms == pytest.approx(card.residual_rms_mm, abs=5e-4)
+    assert 0.0 < rms < 1.0
+    heat = page.locator('[data-panel="compare-heatmap-ellipsoidal"]')
+    assert re.search(r"RMS \d\.\d{3} mm, p90 \d\.\d{3} mm", heat.inner_text())
+    for name in ("compare-aligned-ellipsoidal", "compare-pairs-ellipsoidal", "compare-heatmap-ellipsoidal"):
+        assert _panel_pixels(page, name).std() > 5, name
+    blend_a = _panel_pixels(page, "compare-aligned-ellipsoidal")
+    _pick(page, "Show", "checkerboard")
+    page.wait_for_timeout(1500)
+    assert _differ(blend_a, _panel_pixels(page, "compare-aligned-ellipsoidal")) > 1.0
+    page.screenshot(path=str(ARTIFACTS / "app-compare.png"))
+    _click_tab(page, "Heatmaps")
+    meanings = page.locator('[data-role="meaning"]')
+    assert meanings.count() >= 5 and "curl" in page.locator('[data-panel="heatmap-curl"]').inner_text()
+    page.screenshot(path=str(ARTIFACTS / "app-heatmaps.png"))
+    _click_tab(page, "Prints")
+    text = page.locator('[data-panel="score-ellipsoidal"]').inner_text()
+    assert f"NBIS {score}" in text and "residual RMS" in text
+    (ARTIFACTS / "app-reference-seconds.txt").write_text(f"{elapsed:.2f}\n")
 
 
 def test_refiner_checkbox_reruns_the_network_without_it(page, app_server):
@@ -247,7 +446,7 @@ def test_upload_replaces_mesh(page, app_server):
     old_label, old_mesh = session.source.sample.label, session.result
     shot_before = _canvas_shot(page, ARTIFACTS / "app-3d-before-upload.png")
     new_photo = ROOT / "assets" / "real" / "ds1" / "raw" / "2_6_1_0.png"
-    page.locator("input[type=file]").set_input_files(str(new_photo))
+    page.locator("input[type=file]").first.set_input_files(str(new_photo))
     _wait_new_result(page, session, old_mesh)
     assert session.source.sample.label == new_photo.name != old_label
     assert session.result is not old_mesh
@@ -262,12 +461,12 @@ def test_invalid_upload_shows_error(page, app_server, tmp_path):
     before = _panel_pixels(page, "unwarp-ellipsoidal")
     bad = tmp_path / "notes.txt"
     bad.write_text("this is not a photo of a finger\n")
-    page.locator("input[type=file]").set_input_files(str(bad))
+    page.locator("input[type=file]").first.set_input_files(str(bad))
     page.locator('[data-role="error"]').wait_for(timeout=20000)
     assert "not a readable image" in _status(page) and "Nothing was changed" in _status(page)
     big = tmp_path / "huge.png"
     big.write_bytes(os.urandom(UPLOAD_LIMIT + 4096))
-    page.locator("input[type=file]").set_input_files(str(big))
+    page.locator("input[type=file]").first.set_input_files(str(big))
     page.wait_for_function("() => document.querySelector('[data-role=\"error\"]')"
                            " && document.querySelector('[data-role=\"error\"]').innerText.includes('limit')",
                            timeout=30000)
@@ -298,7 +497,7 @@ def test_two_pages_keep_separate_state(page, browser, app_server):
         assert second.result.rec.integration is second_rec.integration
         page.wait_for_timeout(500)
         assert first.result.config == first_config and first.source.sample.label == first_label
-        assert first.result.config.unwarp.nonparametric_iterations == 20
+        assert first.result.config.unwarp.nonparametric_iterations == first_config.unwarp.nonparametric_iterations
         assert _differ(first_pixels, _panel_pixels(page, "unwarp-nonparametric")) == 0.0
     finally:
         other.close()

@@ -162,9 +162,9 @@ def result():
     source = load_source(samples[0])
     res = run_job(source, PipelineConfig(), None, ("raw", "ellipsoidal"),
                   lambda _r, step: steps.append(step), lambda: False, reference=source.reference)
-    assert steps[:5] == ["maps", "busy:raw", "print:raw", "busy:ellipsoidal", "print:ellipsoidal"]
-    assert steps[5:7] == ["heatmaps", "figures"] and steps[-1] == "done"
-    assert sorted(steps[7:-1]) == ["compare:ellipsoidal", "compare:raw"]
+    assert steps[:3] == ["maps", "print:raw", "print:ellipsoidal"]
+    assert steps[3:5] == ["heatmaps", "figures"] and steps[-1] == "done"
+    assert sorted(steps[5:-1]) == ["compare:ellipsoidal", "compare:raw"]
     return res
 
 
@@ -191,7 +191,7 @@ def test_a_newer_change_cancels_the_stages_not_started(result):
     steps: list[str] = []
     res = run_job(result.source, result.config, None, ("raw", "cylindrical", "ellipsoidal"),
                   lambda _r, step: steps.append(step), lambda: "print:raw" in steps)
-    assert res is None and steps == ["maps", "busy:raw", "print:raw"]
+    assert res is None and steps == ["maps", "print:raw"]
 
 
 def test_panels_render_every_map(result):
