@@ -150,12 +150,13 @@ def capture_errors(truth_maps: dict[str, np.ndarray], rec):
 
 
 def display_mesh(depth: np.ndarray, mask: np.ndarray, texture: np.ndarray | None = None,
-                 max_vertices: int = 30_000):
+                 max_vertices: int = 10_000):
     """A mesh (mm) of a depth map for the 3D view, from ``finger3d.surface.mesh.depth_to_mesh``.
 
     The map is subsampled by the smallest integer step that keeps at most ``max_vertices``
-    vertices (software WebGL draws a full-resolution mesh too slowly); the step is passed on as
-    a larger pixel size, so the mesh keeps its size in mm.
+    vertices; the step is passed on as a larger pixel size, so the mesh keeps its size in mm.
+    Software WebGL (a browser without a GPU, as in the tests) takes ~1 s a frame at 15-30k
+    vertices and ~5 ms at 10k, and a busy frame delays every panel update of the page.
     """
     from finger3d.surface import mesh as mesh_mod
     from finger3d.units import PIXEL_MM

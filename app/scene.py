@@ -13,6 +13,8 @@ from .results import Result
 
 COLOUR_MODES = ("photo", "depth", "depth error")
 SCALE_BAR_MM = 10.0
+#: no shadow pass: in a software-rendered browser (no GPU) shadows cost most of each frame
+NO_SHADOWS = {"cast_shadow": False, "receive_shadow": False}
 
 
 def _texture(result: Result, mode: str) -> np.ndarray:
@@ -63,14 +65,14 @@ class SceneView:
         # robust extent: a few rim vertices of a poor reconstruction can lie far off
         lo, hi = np.percentile(verts, 0.5, axis=0), np.percentile(verts, 99.5, axis=0)
         centre = (lo + hi) / 2
-        self.scene.add_mesh_trimesh("/finger/mesh", double_sided(mesh))
+        self.scene.add_mesh_trimesh("/finger/mesh", double_sided(mesh), **NO_SHADOWS)
         width = float(hi[0] - lo[0])
         truth_shown = False
         if show_truth and result.truth_maps is not None and "depth" in result.truth_maps:
             tmesh = adapter.display_mesh(result.truth_maps["depth"], result.truth_maps.get("mask", result.rec.mask),
                                          texture=_texture(result, "photo"))
             if tmesh is not None:
-                self.scene.add_mesh_trimesh("/finger/truth", double_sided(tmesh),
+                self.scene.add_mesh_trimesh("/finger/truth", double_sided(tmesh), **NO_SHADOWS,
                                             position=(width + 4.0, 0.0, 0.0))
                 self.scene.add_label("/finger/truth_label", "true surface",
                                      position=(width * 1.5 + 4.0, lo[1] - 1.0, 0.0))
