@@ -23,9 +23,7 @@ class Session:
     source: Source | None = None
     result: Result | None = None
     generation: int = 0
-    running: bool = False
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
-    run_lock: threading.Lock = field(default_factory=threading.Lock, repr=False)  # one run at a time
 
     def next_generation(self) -> int:
         """Start a new run: returns its generation number (older jobs become stale)."""
