@@ -107,6 +107,9 @@ def measure(sample_index: int, loads: int, moves: int, screenshot: Path | None) 
             if screenshot is not None:
                 screenshot.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(screenshot))
+            for tab in ("Heatmaps", "Rotate", "Prints"):  # a visited tab stays in the page
+                page.get_by_role("tab", name=tab).click()
+                page.wait_for_timeout(500)
             # 1. loads of real photos with their device print (the first one again, then others)
             loads_s = []
             for s in [sample] + others:
