@@ -30,6 +30,7 @@ from . import scale as scale_mod
 from .cache import ResultCache
 from .controls import Controls
 from .reference import ReferencePrint
+from .scale import ScaleChoice
 from .results import Result, Source, finish_stages, reconstruct_stage
 from .samples import Sample
 from .scene import COLOUR_MODES, SceneView
@@ -53,6 +54,7 @@ class AppOptions:
     max_megapixels: float = 50.0
     base_config: PipelineConfig = PipelineConfig()
     compare_methods: tuple[str, ...] | None = None  # unwarps compared with the reference (None: all)
+    scale: ScaleChoice | None = None  # the first photo's scale (finger3d app --ppi / --rig)
 
 
 def load_source(sample: Sample, image: np.ndarray | None = None) -> Source:
@@ -89,8 +91,10 @@ class ClientApp:
         self.session = Session(client.client_id, options.base_config)
         self.scene = SceneView(client)
         self._build_gui()
+        if options.scale is not None:
+            self.controls.show_scale(options.scale)
         if initial is not None:
-            self.load_sample(initial)
+            self.load_sample(initial, keep_scale=options.scale is not None)
 
     # ------------------------------------------------------------------------------- GUI
     def _build_gui(self) -> None:
@@ -197,13 +201,13 @@ class ClientApp:
                 self.load_sample(s)
                 return
 
-    def load_sample(self, sample: Sample) -> None:
+    def load_sample(self, sample: Sample, keep_scale: bool = False) -> None:
         """Load a gallery sample in the background and run the pipeline on it (a real ds1 photo
-        with the ds1 rig profile, its view read from the file name)."""
+        with the ds1 rig profile, its view read from the file name, unless ``keep_scale``)."""
         gen = self.session.next_generation()
         if sample.label in self.sample_pick.options and self.sample_pick.value != sample.label:
             self.sample_pick.value = sample.label  # no callback: loading is the button's job
-        choice = scale_mod.for_file(sample.image, sample.kind)
+        choice = None if keep_scale else scale_mod.for_file(sample.image, sample.kind)
         if choice is not None:
             self.controls.show_scale(choice)
         self.set_status(f"Loading {sample.label}…")

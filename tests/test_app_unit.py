@@ -280,6 +280,23 @@ def test_app_command_line():
     assert build_parser().parse_args(["app"]).image is None
 
 
+def test_app_command_scale_options():
+    from app.samples import real_samples
+    from app.scale import ScaleChoice
+    from finger3d.cli import build_parser
+    from finger3d.commands.app import scale_from_args
+
+    parse = build_parser().parse_args
+    assert scale_from_args(parse(["app"])) is None
+    assert scale_from_args(parse(["app", "--ppi", "700"])) == ScaleChoice("ppi", ppi=700.0)
+    assert scale_from_args(parse(["app", "--rig", "ds1", "--view", "side1"])) == \
+        ScaleChoice("rig", "ds1", "side1")
+    real = real_samples()[0]  # a front view: the view is read from its name
+    assert scale_from_args(parse(["app", "--rig", "ds1"]), real) == ScaleChoice("rig", "ds1", "front")
+    with pytest.raises(SystemExit):
+        parse(["app", "--ppi", "700", "--rig", "ds1"])
+
+
 def test_app_command_rejects_a_missing_image(capsys):
     from finger3d.cli import main
 
