@@ -220,8 +220,8 @@ class ClientApp:
                                (self.controls.scale(), pick, uploaded))
 
     def _load_and_run(self, gen: int, sample: Sample, requested: float) -> None:
-        if self.reference_pick.value == "sample's print" or self.uploaded_reference is None:
-            self._set_reference_pick("sample's print")
+        if sample.reference is not None or self.uploaded_reference is None:
+            self._set_reference_pick("sample's print")  # a gallery sample brings its own print
         hit = self.cache.get(self._cache_key(sample))
         if hit is not None:  # another tab already ran this sample with these parameters
             self._emit(gen, hit, "cached")

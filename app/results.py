@@ -1,10 +1,10 @@
 """One run of the pipeline for one client, and everything the panels show about it.
 
-``run_job`` is executed on the worker pool. It pushes each result as soon as it exists
-(:data:`STAGES`): the maps and the mesh, the cheap unwarps, the rotate methods, the
-non-parametric unwarp, the ground-truth-free heatmaps, the prints' figures (minutiae, period
-spread) and the comparisons with the reference print. Before every stage it asks
-``cancelled()``: a newer change stops the stages of an older run that have not started.
+``run_job`` is executed on the worker pool. It pushes each result as soon as it exists: the
+maps and the mesh, the cheap unwarps, the rotate methods, the non-parametric unwarp, the
+ground-truth-free heatmaps, the comparisons with the reference print, and the prints' own
+figures (minutiae, period spread). Before every stage it asks ``cancelled()``: a newer change
+stops the stages of an older run that have not started.
 """
 from __future__ import annotations
 
@@ -251,9 +251,9 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
                   cancelled: Callable[[], bool], compare_pool: Executor | None = None,
                   compare_methods: tuple[str, ...] | None = None) -> Result | None:
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
-    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"figures"``,
-    ``"compare:<method>"`` (for ``compare_methods``, default all), ``"done"``. Returns None
-    when ``cancelled()`` became true."""
+    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"compare:<method>"``
+    (for ``compare_methods``, default all), ``"figures"`` (period spread, minutiae), ``"done"``.
+    Returns None when ``cancelled()`` became true."""
     rec = result.rec
     for group in PRINT_STAGES:
         for method in (m for m in group if m in methods):
@@ -271,13 +271,13 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     result.heatmaps = adapter.heatmaps(rec, tuple(m for m, c in result.unwarps.items()
                                                   if c.image is not None))
     emit(result, "heatmaps")
-    for card in result.unwarps.values():
+    if not compare_all(result, result.reference, emit, cancelled, compare_pool, compare_methods):
+        return None
+    for card in result.unwarps.values():  # after the scores: the overlay and the downloads' figures
         if cancelled():
             return None
         measure_card(card)
     emit(result, "figures")
-    if not compare_all(result, result.reference, emit, cancelled, compare_pool, compare_methods):
-        return None
     result.wall_seconds = time.perf_counter() - result.started
     result.done = True
     emit(result, "done")

@@ -163,8 +163,8 @@ def result():
     res = run_job(source, PipelineConfig(), None, ("raw", "ellipsoidal"),
                   lambda _r, step: steps.append(step), lambda: False, reference=source.reference)
     assert steps[:3] == ["maps", "print:raw", "print:ellipsoidal"]
-    assert steps[3:5] == ["heatmaps", "figures"] and steps[-1] == "done"
-    assert sorted(steps[5:-1]) == ["compare:ellipsoidal", "compare:raw"]
+    assert steps[3] == "heatmaps" and steps[-2:] == ["figures", "done"]
+    assert sorted(steps[4:-2]) == ["compare:ellipsoidal", "compare:raw"]
     return res
 
 
