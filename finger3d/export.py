@@ -75,6 +75,13 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
     """
     with guarded_stage("export", rec.source, None):
         files, report = render_outputs(rec, options)
+    write_output_files(files, out_dir)
+    return report
+
+
+def write_output_files(files: dict[str, bytes], out_dir: str | Path) -> Path:
+    """Write ``{name: bytes}`` into ``out_dir``, each file atomically, the done marker last; if
+    a write fails, the files of this call already written are removed (OutputError raised)."""
     out = check_writable_dir(out_dir)
     written: list[Path] = []
     try:
@@ -85,7 +92,7 @@ def export_reconstruction(rec: Reconstruction, out_dir: str | Path,
         for p in written:
             p.unlink(missing_ok=True)
         raise
-    return report
+    return out
 
 
 def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()

@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .export import DONE_MARKER, REPORT_NAME, ExportOptions, _npz_bytes, minutiae, print_png, versions
-from .io import _json_default, check_writable_dir, encode_png, write_bytes_atomic, write_json_atomic
+from .export import (REPORT_NAME, ExportOptions, _npz_bytes, minutiae, print_png, versions,
+                     write_output_files)
+from .io import _json_default, encode_png
 from .units import PIXEL_MM, PRINT_PPI
 
 __all__ = ["fused_outputs", "export_fused", "SOURCE_COLOURS"]
@@ -107,16 +108,7 @@ def fused_outputs(mv, options: ExportOptions = ExportOptions()) -> tuple[dict[st
 def export_fused(mv, out_dir: str | Path, options: ExportOptions = ExportOptions()) -> dict:
     """Write every output of ``mv`` into ``out_dir`` (atomically, ``.done`` last); the report."""
     files, report = fused_outputs(mv, options)
-    out = check_writable_dir(out_dir)
-    written = []
-    try:
-        for name, data in files.items():
-            written.append(write_bytes_atomic(out / name, data))
-        write_json_atomic(out / DONE_MARKER, {"files": list(files), "finished": time.time()})
-    except BaseException:
-        for p in written:
-            p.unlink(missing_ok=True)
-        raise
+    write_output_files(files, out_dir)
     return report
 
 
