@@ -92,9 +92,14 @@ def sample_view(finger: int, view: str, capture: int = 0):
         from finger3d.synth.truth import load_truth
     except ImportError as exc:  # pragma: no cover - modules of other issues
         pytest.skip(f"needs {exc.name}")
+    from finger3d.config import PreprocessConfig
+
     truth = load_truth(npz)
     img = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 255.0
-    prep = preprocess(img)
+    # the camera's true ppi at the pad: the preprocessed px is then 0.05 mm, as the unwarp and
+    # the integration assume (the period rule would assume the contact prints' 0.452 mm period;
+    # the generator's fingers have ~0.5 mm)
+    prep = preprocess(img, PreprocessConfig(input_ppi=float(truth.meta["ppi_at_pad"])))
     t = truth_to_preprocessed(truth, prep)
     t["uv"] = np.stack([to_preprocessed(np.where(truth.mask, truth.uv[k], np.nan).astype(np.float32),
                                         prep.transform, prep.shape) for k in range(2)])

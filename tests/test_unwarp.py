@@ -228,9 +228,13 @@ def _ds1_spreads(key):
     shape = shape_from_silhouette(masks[0], masks[1], masks[2], pixel_mm=bg.DS1_PIXEL_MM)
     depths = {0: shape.depth_front, 1: shape.depth_right, 2: shape.depth_left}
     raw, ell = [], []
+    from finger3d.rig import load_rig
+
+    rig = load_rig("ds1")
     for k in range(3):
-        try:
-            prep = preprocess(ups[k].astype(np.float32) / 255.0)
+        try:   # the rig's scale: 0.05 mm per preprocessed px, as the unwarp assumes
+            cfg = PreprocessConfig(input_ppi=rig.view(k).ppi_for(ups[k].shape))
+            prep = preprocess(ups[k].astype(np.float32) / 255.0, cfg)
         except Exception:  # noqa: BLE001 - a view without a usable ridge pattern
             continue
         d, g, valid = bg._depth_gradient_in_prep(depths[k], prep)

@@ -43,13 +43,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="roll of the rotate methods: the rig's known camera angles (front 0, "
                              "right +45, left -45 deg; the paper's protocol) or estimated from "
                              "each reconstructed shape (default: rig)")
+    parser.add_argument("--synthetic-scale", choices=("true-ppi", "period-rule"), default="true-ppi",
+                        help="unsw/cl2c/unwarp: scale the synthetic photos by their camera's true "
+                             "ppi (as a rig knows it; default, as the report) or the period rule")
     parser.add_argument("--rig", default=None, metavar="NAME|FILE",
                         help="ds1: the rig profile that scales the photos (default: the bundled ds1)")
     parser.add_argument("--ppi-rule", action="store_true",
                         help="ds1: no rig, the ridge-period rule scales each photo")
 
 
-def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "rig"):
+def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "rig",
+            true_ppi: bool = True):
     from ..evaluation import verification as v
 
     if name == "truth-uv":
@@ -63,8 +67,10 @@ def _source(name: str, contact_scale: float, weights: Path | None, roll: str = "
         config = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, weights=weights))
     pose_roll = v.POSE_ROLL_DEG if roll == "rig" else None
     if name == "oracle":
-        return v.OracleSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll)
-    return v.PipelineSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll)
+        return v.OracleSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll,
+                              true_ppi=true_ppi)
+    return v.PipelineSource(config=config, contact_scale=contact_scale, pose_roll=pose_roll,
+                            true_ppi=true_ppi)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         if args.protocol == "ds1":
             if args.source != "pipeline":
                 raise ConfigError("eval-match ds1 runs the pipeline source only (no ground truth)")
-            src = _source(args.source, 1.0, args.weights, args.roll)
+            src = _source(args.source, 1.0, args.weights, args.roll, true_ppi=False)
             src = dataclasses.replace(src, pose_roll=None, rig=None if args.ppi_rule else (args.rig or "ds1"))
             res = v.ds1_experiment(src, args.data or v.DS1_ROOT, methods or v.MATCHING_METHODS, runner)
             tables.append(("ds1", res.table, None))
@@ -107,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
             if args.data is None:
                 raise ConfigError(f"eval-match {args.protocol} needs --data (a folder with manifest.csv)")
             samples = first_fingers(load_manifest(args.data), args.fingers)
-            src = _source(args.source, 1.0, args.weights, args.roll)
+            src = _source(args.source, 1.0, args.weights, args.roll,
+                          true_ppi=args.synthetic_scale == "true-ppi")
             default = {"unsw": v.MATCHING_METHODS, "cl2c": ("raw", "ellipsoidal"),
                        "unwarp": v.UNWARP_METHODS}[args.protocol]
             if args.source == "truth-uv":
