@@ -17,7 +17,7 @@ import finger3d
 from finger3d.errors import NoFingerError
 from finger3d.quality import FingerQuality, WeakRidgesWarning, assess_ridges
 from pipeline_helpers import needs_stages
-from refusal_cases import WRAP_PRINTS, finger_sets, non_finger_images
+from refusal_cases import REAL, WRAP_PRINTS, finger_sets, non_finger_images
 
 # the segmentation (bright finger on a dark background) takes the blank paper of these two
 # contact prints for the finger: a segmentation limit on contact prints, not a ridge check
@@ -62,10 +62,12 @@ def test_non_finger_images_are_refused(shape):
 
 @needs_stages
 def test_weak_ridges_warn_and_report():
-    """A quarter-size ds1 view with faint ridges runs, warns once and carries the figure."""
-    load = dict(SETS["ds1/quarter"])["1_1_1_0.png"]
+    """A ds1 side view with faint ridges (2_9_1_1, quality 0.31) runs, warns and carries the
+    figure. (Quarter-size views warned too until small photos were measured enlarged: their
+    period is now found, e.g. 1_1_1_0 no longer warns.)"""
+    photo = REAL / "ds1" / "raw" / "2_9_1_1.png"
     with pytest.warns(WeakRidgesWarning, match="weak ridges"):
-        rec = finger3d.reconstruct(load())
+        rec = finger3d.reconstruct(photo)
     assert rec.quality.weak and rec.quality.score < 0.4
     assert "\n" not in rec.quality.warning
 
