@@ -53,7 +53,6 @@ class PreprocessConfig:
     min_ridge_period_px: float = 3.0             # search range of the period estimate (input px)
     max_ridge_period_px: float = 40.0
     analysis_period_px: float = 7.0              # the disk is analysed shrunk to about this period
-    min_ridge_coherence: float = 0.35            # orientation coherence in the disk, below = no ridges
     # yaw and tip
     yaw_deg: float | None = None                 # None = estimate; else the tip direction, CCW from up
     tip_direction: Literal["auto", "up", "down", "left", "right"] = "auto"
