@@ -204,8 +204,23 @@ def process_item(item: BatchItem, config: PipelineConfig, options: ExportOptions
     result["seconds"] = time.perf_counter() - t0
     result["cpu_seconds"] = time.process_time() - c0
     result["pid"] = os.getpid()
-    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    result["peak_rss_mb"] = peak_rss_mb()
     return result
+
+
+def peak_rss_mb() -> float:
+    """This process's own peak resident memory, MB.
+
+    Linux's ``VmHWM`` (the high-water mark of this address space) rather than ``ru_maxrss``:
+    after fork + exec, as Dask's nanny starts its workers, ``ru_maxrss`` still carries the
+    parent's peak, so every worker would report the size of whatever process launched it."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0  # kB -> MB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KB on Linux
 
 
 def warm_up(config: PipelineConfig, options: ExportOptions) -> None:
