@@ -314,10 +314,13 @@ class ClientApp:
             previous = self.session.result
             previous = previous if previous is not None and previous.source is source else None
             scale, key = self.controls.scale(), self._cache_key(source.sample)
+            reference = self.reference(source)
+            if reference is not None and self.compare_pool is not None:
+                self.compare_pool.submit(reference.prepared)  # its minutiae during the reconstruction
             result = reconstruct_stage(source, self.controls.config(), previous,
                                        lambda r, stage: self._emit(gen, r, stage),
                                        cancelled=lambda: not self.session.is_current(gen),
-                                       scale=scale, reference=self.reference(source), run=gen,
+                                       scale=scale, reference=reference, run=gen,
                                        started=requested)
         if result is None:
             return

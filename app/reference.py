@@ -7,8 +7,9 @@ reference and calls it once per unwarped print.
 from __future__ import annotations
 
 import logging
+import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,18 @@ class ReferencePrint:
     image: np.ndarray
     ppi: float = PRINT_PPI
     origin: str = "sample"
+    _prepared: list = field(default_factory=list, init=False, repr=False, compare=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
+
+    def prepared(self):
+        """The :class:`~finger3d.evaluation.compare.PreparedReference` (500 ppi, mask, NBIS
+        template), made on first call and shared by every comparison (thread-safe)."""
+        from finger3d.evaluation.compare import prepare_reference
+
+        with self._lock:
+            if not self._prepared:
+                self._prepared.append(prepare_reference(self.image, ppi=float(self.ppi)))
+            return self._prepared[0]
 
 
 @dataclass
@@ -43,14 +56,14 @@ class ComparisonOutcome:
         return None if self.comparison is None else int(self.comparison.score)
 
 
-def compare(image: np.ndarray, mask: np.ndarray | None, reference: ReferencePrint) -> ComparisonOutcome:
+def compare(image: np.ndarray, mask: np.ndarray | None, reference: ReferencePrint,
+            polarity: str = "auto") -> ComparisonOutcome:
     """``compare_prints(print, reference)`` for one 500 ppi unwarped print (never raises)."""
     from finger3d.evaluation.compare import compare_prints
 
     t0 = time.perf_counter()
     try:
-        comparison = compare_prints(image, reference.image, print_mask=mask,
-                                    reference_ppi=float(reference.ppi))
+        comparison = compare_prints(image, reference.prepared(), print_mask=mask, polarity=polarity)
     except Exception as exc:  # noqa: BLE001 - one failed comparison must not hide the prints
         log.warning("comparison with %s failed: %s", reference.label, exc)
         return ComparisonOutcome(None, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")

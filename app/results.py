@@ -253,8 +253,13 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
     ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"compare:<method>"``
     (for ``compare_methods``, default all), ``"figures"`` (period spread, minutiae), ``"done"``.
-    Returns None when ``cancelled()`` became true."""
+
+    With a ``compare_pool`` (threads) the named prints of a
+    group are compared with the reference as soon as the group is unwarped, while the other
+    prints and the heatmaps are computed (the others are queued after the last print, so that
+    the four named scores come first). Returns None when ``cancelled()`` became true."""
     rec = result.rec
+    comparisons = Comparisons(result, result.reference, emit, cancelled, compare_pool, compare_methods)
     for group in PRINT_STAGES:
         for method in (m for m in group if m in methods):
             if cancelled():
@@ -266,12 +271,15 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
             result.busy.discard(method)
             result.wall_seconds = time.perf_counter() - result.started
             emit(result, f"print:{method}")
+        for method in sorted((m for m in group if m in NAMED), key=compare_rank):
+            comparisons.start(method)
     if cancelled():
         return None
+    comparisons.start_ready()
     result.heatmaps = adapter.heatmaps(rec, tuple(m for m, c in result.unwarps.items()
                                                   if c.image is not None))
     emit(result, "heatmaps")
-    if not compare_all(result, result.reference, emit, cancelled, compare_pool, compare_methods):
+    if not comparisons.wait():
         return None
     for card in result.unwarps.values():  # after the scores: the overlay and the downloads' figures
         if cancelled():
@@ -284,34 +292,68 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     return result
 
 
-def compare_all(result: Result, reference: ReferencePrint | None, emit: Emit,
-                cancelled: Callable[[], bool], pool: Executor | None = None,
-                methods: tuple[str, ...] | None = None) -> bool:
-    """Compare the prints of ``result`` (``methods``, default all) with ``reference`` (the four
-    named prints first), on ``pool`` when given, emitting ``"compare:<method>"`` after each.
-    Returns False when cancelled."""
-    result.reference = reference
-    for card in result.unwarps.values():
-        card.outcome = None
-    if reference is None:
-        return not cancelled()
-    order = sorted((m for m, c in result.unwarps.items()
-                    if c.image is not None and (methods is None or m in methods)),
-                   key=lambda m: (m not in NAMED, m))
+class Comparisons:
+    """The prints of ``result`` compared with ``reference`` (``methods``, default all), each on
+    ``pool`` (a thread pool) when given, else on :meth:`wait`,
+    emitting ``"compare:<method>"`` after each.
 
-    def one(method: str) -> None:
-        if cancelled():
+    Polarity: the prints of one photo share their ridge polarity, so the first comparison
+    aligned by minutiae decides it (``polarity="auto"`` of ``compare_prints``) and the later
+    ones take it; the unwarped prints go first (:data:`COMPARE_FIRST`), since they align with a
+    contact print better than the raw one (whose auto check once flipped on a poor alignment)."""
+
+    def __init__(self, result: Result, reference: ReferencePrint | None, emit: Emit,
+                 cancelled: Callable[[], bool], pool: Executor | None = None,
+                 methods: tuple[str, ...] | None = None) -> None:
+        self.result, self.reference, self.emit, self.cancelled = result, reference, emit, cancelled
+        self.pool, self.methods = pool, methods
+        self.started: dict[str, Any] = {}   # method -> Future (None: to run on wait())
+        self.polarity = "auto"
+        result.reference = reference
+
+    def start(self, method: str) -> None:
+        """Compare ``method``'s print (if wanted, unwarped, and not started yet)."""
+        card = self.result.unwarps.get(method)
+        if (self.reference is None or method in self.started or card is None or card.image is None
+                or (self.methods is not None and method not in self.methods)):
             return
-        card = result.unwarps[method]
-        outcome = compare(card.image, card.mask, reference)
-        if result.reference is reference:  # a newer reference supersedes this one
-            card.outcome = outcome
-            emit(result, f"compare:{method}")
+        card.outcome = None
+        self.started[method] = None if self.pool is None else self.pool.submit(self._one, method)
 
-    if pool is None:
-        for method in order:
-            one(method)
-    else:
-        for future in [pool.submit(one, m) for m in order]:
-            future.result()
-    return not cancelled()
+    def start_ready(self) -> None:
+        """Start every print unwarped and not started yet: :data:`COMPARE_FIRST` first."""
+        for method in sorted(self.result.unwarps, key=compare_rank):
+            self.start(method)
+
+    def wait(self) -> bool:
+        """Wait for every comparison started (running those without a pool); False if cancelled."""
+        self.start_ready()
+        for method, future in self.started.items():
+            if future is None:
+                self._one(method)
+            else:
+                future.result()
+        return not self.cancelled()
+
+    def _one(self, method: str) -> None:
+        if self.cancelled():
+            return
+        card = self.result.unwarps[method]
+        outcome = compare(card.image, card.mask, self.reference, self.polarity)
+        c = outcome.comparison
+        if self.polarity == "auto" and c is not None and c.alignment_method == "minutiae":
+            self.polarity = "inverted" if c.polarity_inverted else "same"
+        if self.result.reference is self.reference:  # a newer reference supersedes this one
+            card.outcome = outcome
+            self.emit(self.result, f"compare:{method}")
+
+
+#: compared first, in this order (their polarity decides the others'); then the other named
+#: prints, then the rest
+COMPARE_FIRST = ("cylindrical", "ellipsoidal")
+
+
+def compare_rank(method: str) -> tuple[int, int, str]:
+    """Sort key of the comparison order: :data:`COMPARE_FIRST`, the other named, the rest."""
+    first = COMPARE_FIRST.index(method) if method in COMPARE_FIRST else len(COMPARE_FIRST)
+    return (first, method not in NAMED, method)

@@ -103,6 +103,7 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
     t0 = time.perf_counter()
     export_timings: dict[str, float] = {}
     prints: dict[str, dict[str, Any]] = {}
+    reference = prepared_reference(options)
     for method in methods:
         res = rec.unwarp(method)
         png = print_png(res.image, res.mask, rec.scale_source)
@@ -114,7 +115,7 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
             info["energy"] = float(res.energy)
         info["period_spread"] = _period_spread(res.image, res.mask)
         if options.reference is not None:
-            info["comparison"], picture_files = compare_to_reference(res, options, stem)
+            info["comparison"], picture_files = compare_to_reference(res, options, stem, reference)
             files.update(picture_files)
         if options.minutiae or options.nfiq2:
             t = time.perf_counter()
@@ -328,16 +329,33 @@ def scale_report(rec: Reconstruction) -> dict:
                     "physical scale: prints are true 500 ppi"}
 
 
-def compare_to_reference(res, options: ExportOptions, stem: str) -> tuple[dict, dict[str, bytes]]:
-    """An unwarped print against ``options.reference``
-    (:func:`finger3d.evaluation.compare.compare_prints`): its summary (score, residual RMS and
-    p90 in mm, pairs, alignment) and the pictures ``compare_<stem>_{heatmap,checkerboard,
-    overlay,pairs}.png``. A failing comparison is reported, never fails the export."""
-    from .evaluation.compare import compare_prints, comparison_files
+def prepared_reference(options: ExportOptions):
+    """``options.reference`` read, resampled and its minutiae extracted once for every unwarp
+    (:func:`finger3d.evaluation.compare.prepare_reference`); None without a reference, or the
+    error text when it cannot be prepared (each comparison then reports it)."""
+    if options.reference is None:
+        return None
+    from .evaluation.compare import prepare_reference
 
     try:
-        c = compare_prints(res.image, options.reference, print_mask=res.mask,
-                           reference_ppi=options.reference_ppi)
+        return prepare_reference(options.reference, ppi=options.reference_ppi)
+    except Exception as exc:  # noqa: BLE001 - a bad reference keeps the prints
+        return f"{type(exc).__name__}: {exc}"[:200]
+
+
+def compare_to_reference(res, options: ExportOptions, stem: str, reference
+                         ) -> tuple[dict, dict[str, bytes]]:
+    """An unwarped print against ``options.reference`` (``reference``: as
+    :func:`prepared_reference` gives it) (:func:`finger3d.evaluation.compare.compare_prints`):
+    its summary (score, residual RMS and p90 in mm, pairs, alignment) and the pictures
+    ``compare_<stem>_{heatmap,checkerboard,overlay,pairs}.png``. A failing comparison is
+    reported, never fails the export."""
+    from .evaluation.compare import compare_prints, comparison_files
+
+    if isinstance(reference, str):
+        return {"error": reference}, {}
+    try:
+        c = compare_prints(res.image, reference, print_mask=res.mask)
     except Exception as exc:  # noqa: BLE001 - one bad comparison keeps the prints
         return {"error": f"{type(exc).__name__}: {exc}"[:200]}, {}
     return ({"reference": options.reference, "reference_ppi": options.reference_ppi, **c.summary()},

@@ -340,3 +340,36 @@ def test_roll_of_reads_the_rotate_methods_roll(result):
         assert adapter.roll_of(rec) is None     # neither rotate method has run yet
     roll = rec.unwarp("rotate+unwarp").roll_deg
     assert adapter.roll_of(rec) == pytest.approx(roll)
+
+
+def test_comparisons_go_unwarped_first_and_share_the_polarity(result, monkeypatch):
+    """On a thread pool: the cylindrical / ellipsoidal prints are compared first, and the
+    polarity the first minutiae-aligned comparison found is given to the later ones."""
+    from concurrent.futures import ThreadPoolExecutor
+    from types import SimpleNamespace
+
+    import app.results as results
+    from app.reference import ComparisonOutcome
+
+    calls: list[tuple[str, str]] = []
+    by_image = {id(card.image): m for m, card in result.unwarps.items()}
+
+    def fake_compare(image, mask, reference, polarity="auto"):
+        calls.append((by_image[id(image)], polarity))
+        found = SimpleNamespace(alignment_method="minutiae", polarity_inverted=True, score=1)
+        return ComparisonOutcome(found, 0.0)
+
+    monkeypatch.setattr(results, "compare", fake_compare)
+    for method, card in result.unwarps.items():  # the module's result keeps its own outcomes
+        monkeypatch.setattr(card, "outcome", card.outcome)
+    emitted: list[str] = []
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        comparisons = results.Comparisons(result, result.reference, lambda _r, s: emitted.append(s),
+                                          lambda: False, pool)
+        comparisons.start_ready()
+        assert comparisons.wait()
+    assert calls == [("ellipsoidal", "auto"), ("raw", "inverted")]
+    assert emitted == ["compare:ellipsoidal", "compare:raw"]
+    rank = results.compare_rank
+    assert rank("cylindrical") < rank("ellipsoidal") < rank("raw") < rank("rotate")
+    assert rank("ellipsoidal") < rank("nonparametric") < rank("rotate+unwarp")

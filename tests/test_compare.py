@@ -12,7 +12,8 @@ from PIL import Image
 
 from finger3d.cli import main
 from finger3d.evaluation.alignment import Similarity, align_images, fit_similarity
-from finger3d.evaluation.compare import compare_prints
+from finger3d.evaluation.compare import compare_prints, prepare_reference
+from finger3d.evaluation.distortion import lucas_kanade
 from finger3d.io import read_image
 from finger3d.units import PRINT_PIXEL_MM
 from pipeline_helpers import contactless_sample, needs_stages, needs_weights
@@ -146,6 +147,31 @@ def test_inverted_polarity_is_detected():
     res = compare_prints(inv, ref)
     assert res.polarity_inverted
     assert res.residual_rms_mm < 0.2 and res.score > 40
+
+
+def test_a_prepared_reference_gives_the_same_comparison():
+    """prepare_reference (500 ppi, mask, minutiae once) changes nothing but the time."""
+    prepared = prepare_reference(FVC / "101_2.png", ppi=FVC_PPI)
+    assert prepared.template is not None and len(prepared.template) > 20
+    once = compare_prints(FVC / "101_1.png", prepared, ppi=FVC_PPI)
+    each = compare_prints(FVC / "101_1.png", FVC / "101_2.png", ppi=FVC_PPI, reference_ppi=FVC_PPI)
+    assert once.score == each.score > 60
+    assert once.residual_rms_mm == pytest.approx(each.residual_rms_mm, abs=1e-6)
+    assert np.array_equal(once.reference_mask, each.reference_mask)
+
+
+def test_lucas_kanade_recovers_a_subpixel_shift_and_a_smooth_field():
+    ref = fvc_500("101_1.png")[100:300, 100:300].astype(np.float32)
+    h, w = ref.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    d_row = 0.8 + 0.5 * np.sin(2 * np.pi * xx / 120.0)   # px: the true flow, ref y ~ mov(y + d)
+    d_col = -0.6 + 0.4 * np.cos(2 * np.pi * yy / 150.0)
+    # mov(p) = ref(p - d(p)) to first order in grad d: mov(y + d(y)) = ref(y)
+    mov = cv2.remap(ref, xx - d_col, yy - d_row, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    v_row, v_col = lucas_kanade(ref, mov, radius=7, num_warp=3)
+    inner = (slice(20, -20), slice(20, -20))
+    err = np.hypot(v_row - d_row, v_col - d_col)[inner]
+    assert np.median(err) < 0.1 and np.percentile(err, 90) < 0.3, (np.median(err), np.percentile(err, 90))
 
 
 def test_image_registration_recovers_rotation_and_shift():

@@ -283,35 +283,62 @@ def _align(tp: matching.Template, tr: matching.Template, img: np.ndarray, mask: 
     return transform, "image", np.zeros((0, 4))
 
 
-def compare_prints(print_image: ImageInput, reference_image: ImageInput, *,
+@dataclass(frozen=True)
+class PreparedReference:
+    """A reference print made ready once for many comparisons (:func:`prepare_reference`):
+    float32 grey [0, 1] at 500 ppi, its mask, its NBIS template, and the ppi it came at."""
+
+    image: np.ndarray
+    mask: np.ndarray
+    template: matching.Template
+    source_ppi: float = PRINT_PPI
+    enhanced: bool = False
+
+
+def prepare_reference(reference_image: ImageInput, *, mask: np.ndarray | None = None,
+                      ppi: float = PRINT_PPI,
+                      enhance: Literal["auto", "always", "never"] = "auto") -> PreparedReference:
+    """Resample a reference print to 500 ppi, mask it, enhance it and extract its minutiae,
+    once: pass the result to :func:`compare_prints` for every print compared with it (the
+    app's four to six unwarps, ``run --reference``). ``enhance``: CLAHE before minutiae
+    extraction; ``"auto"`` does it for device prints on a black background (dim, flat prints
+    on which mindtct finds few minutiae)."""
+    ref, ref_mask = _prepare(reference_image, mask, ppi, "reference")
+    enhanced = enhance == "always" or (enhance == "auto" and has_black_background(ref))
+    if enhanced:
+        ref = clahe_in_mask(ref, ref_mask)
+    return PreparedReference(ref, ref_mask, matching.extract(ref, mask=ref_mask), float(ppi), enhanced)
+
+
+def compare_prints(print_image: ImageInput, reference_image: ImageInput | PreparedReference, *,
                    print_mask: np.ndarray | None = None, reference_mask: np.ndarray | None = None,
                    ppi: float = PRINT_PPI, reference_ppi: float = PRINT_PPI,
                    flow: FlowMethod = "tvl1+ilk", polarity: Literal["auto", "same", "inverted"] = "auto",
                    enhance_reference: Literal["auto", "always", "never"] = "auto",
                    min_pairs: int = 6, overlap_erode_px: int = 6) -> Comparison:
     """Score, align and measure the residual distortion of ``print_image`` against
-    ``reference_image`` (paths or arrays of any dtype; NaN = outside).
+    ``reference_image`` (paths or arrays of any dtype; NaN = outside; or a
+    :class:`PreparedReference`, whose own mask, ppi and enhancement then apply).
 
     ``ppi`` / ``reference_ppi``: their resolutions (resampled to 500 ppi). Masks (bool, the
     images' shapes) default to the ridge-textured region (:func:`print_region`).
-    ``enhance_reference``: CLAHE on the reference before minutiae extraction; ``"auto"`` does it
-    for device prints on a black background (dim, flat prints on which mindtct finds few
-    minutiae). ``flow``: ``"tvl1+ilk"`` (default), ``"tvl1"`` or ``"ilk"``
+    ``enhance_reference``: as ``enhance`` of :func:`prepare_reference`. ``flow``:
+    ``"tvl1+ilk"`` (default), ``"tvl1"`` or ``"ilk"``
     (:func:`~finger3d.evaluation.distortion.displacement_field`). See the module docstring for the steps.
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
+    prepared = reference_image if isinstance(reference_image, PreparedReference) else \
+        prepare_reference(reference_image, mask=reference_mask, ppi=reference_ppi,
+                          enhance=enhance_reference)
+    ref, ref_mask, tr = prepared.image, prepared.mask, prepared.template
     img, mask = _prepare(print_image, print_mask, ppi, "print")
-    ref, ref_mask = _prepare(reference_image, reference_mask, reference_ppi, "reference")
-    if enhance_reference == "always" or (enhance_reference == "auto" and has_black_background(ref)):
-        ref = clahe_in_mask(ref, ref_mask)
     inverted = polarity == "inverted"
     if inverted:
         img = 1.0 - img
     timings["prepare"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    tr = matching.extract(ref, mask=ref_mask)
     tp = matching.extract(img, mask=mask)
     score = matching.compare(tp, tr)
     timings["nbis"] = time.perf_counter() - t

@@ -41,16 +41,18 @@ def displacement_field(reference: np.ndarray, moving: np.ndarray, mask: np.ndarr
     """Dense displacement (dx, dy) px from ``reference`` to ``moving`` inside ``mask``.
 
     ``reference`` and ``moving``: same-shape grey prints, ridges of the same polarity, NaN
-    allowed outside ``mask`` (bool, the overlap). ``method`` (scikit-image's optical flows):
+    allowed outside ``mask`` (bool, the overlap). ``method``:
 
     - ``"tvl1+ilk"`` (default): ``optical_flow_tvl1`` at half resolution (robust, captures the
-      large-scale field), then ``optical_flow_ilk`` (radius 7 px) on the print warped by it, its
-      correction clipped to +-2 px and smoothed, composed with the first field. TV-L1 alone
-      under-fits smooth strains (a radial swelling); Lucas-Kanade alone is unstable where real
-      prints are faint (fields of several mm). On the known warps of tests/test_compare.py:
-      0.015 / 0.025 mm RMS error (sinusoid / swelling), against tvl1 0.023 / 0.048 and ilk
-      0.018 / 0.018 (but ilk alone gave 0.4-0.8 mm RMS with outliers up to 8 mm on the real
-      ds1 pair where this gives 0.17-0.24 mm, max 0.8); about 1-2 CPU-s at ~500x500;
+      large-scale field), then Lucas-Kanade (:func:`lucas_kanade`, radius 7 px, one scale) on
+      the print warped by it, its correction clipped to +-2 px and smoothed, composed with the
+      first field. TV-L1 alone under-fits smooth strains (a radial swelling); Lucas-Kanade alone
+      is unstable where real prints are faint (fields of several mm). On the known warps of
+      tests/test_compare.py: 0.015 / 0.023 mm RMS error (sinusoid / swelling), against tvl1
+      0.023 / 0.048 and ilk 0.018 / 0.018 (but ilk alone gave 0.4-0.8 mm RMS with outliers up
+      to 8 mm on the real ds1 pair where this gives 0.17-0.24 mm, max 0.8); about 0.9 CPU-s
+      at ~500x700 (1.2 with scikit-image's pyramidal ``optical_flow_ilk`` as the refinement,
+      whose fields differ from these by 0.02-0.04 mm RMS on four ds1 pairs);
     - ``"tvl1"``: ``optical_flow_tvl1`` alone (half resolution);
     - ``"ilk"``: ``optical_flow_ilk`` alone (radius 7 px, 3 warps).
 
@@ -110,17 +112,50 @@ def _tvl1(ref: np.ndarray, mov: np.ndarray, attachment: float = 2.0, tightness: 
                              num_warp=num_warp, num_iter=num_iter, tol=1e-3, prefilter=prefilter)
 
 
+def lucas_kanade(ref: np.ndarray, mov: np.ndarray, radius: int = 7, num_warp: int = 2
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Iterative Lucas-Kanade flow (row, col components, px) from ``ref`` to ``mov`` at one
+    scale: the reference pixel y matches ``mov`` at y + v(y). Each of ``num_warp`` passes warps
+    ``mov`` by the current flow and solves, per pixel, the 2x2 normal equations of the linearised
+    brightness constancy summed over a (2 ``radius`` + 1)^2 box, in closed form (badly conditioned
+    pixels get 0). The same solver as scikit-image's ``optical_flow_ilk`` without its image
+    pyramid (a refinement moves a pixel by a couple of px at most) and about 3x faster on a
+    500 ppi print (vectorised OpenCV box filters instead of a batched ``numpy.linalg.solve``)."""
+    r = np.asarray(ref, np.float32)
+    m = np.asarray(mov, np.float32)
+    h, w = r.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    size = (2 * radius + 1, 2 * radius + 1)
+
+    def box(a: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(a, -1, size, normalize=True, borderType=cv2.BORDER_REFLECT)
+
+    v_row = np.zeros((h, w), np.float32)
+    v_col = np.zeros((h, w), np.float32)
+    for _ in range(num_warp):
+        warped = cv2.remap(m, xx + v_col, yy + v_row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        g_row, g_col = np.gradient(warped)
+        err = g_row * v_row + g_col * v_col + r - warped
+        a_rr, a_cc, a_rc = box(g_row * g_row), box(g_col * g_col), box(g_row * g_col)
+        b_r, b_c = box(g_row * err), box(g_col * err)
+        det = a_rr * a_cc - a_rc * a_rc
+        ok = np.abs(det) >= 1e-14
+        det = np.where(ok, det, 1.0)
+        v_row = np.where(ok, (a_cc * b_r - a_rc * b_c) / det, 0.0).astype(np.float32)
+        v_col = np.where(ok, (a_rr * b_c - a_rc * b_r) / det, 0.0).astype(np.float32)
+    return v_row, v_col
+
+
 def _refine_ilk(ref: np.ndarray, mov: np.ndarray, v_row: np.ndarray, v_col: np.ndarray,
                 clip_px: float = 2.0, sigma_px: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
-    """Refine a flow by Lucas-Kanade on the moving image warped by it: the correction d
-    (clipped to +-``clip_px``, Gaussian-smoothed) and the composition y -> y + d -> v(y + d)."""
-    from skimage.registration import optical_flow_ilk
-
+    """Refine a flow by Lucas-Kanade (:func:`lucas_kanade`) on the moving image warped by it:
+    the correction d (clipped to +-``clip_px``, Gaussian-smoothed) and the composition
+    y -> y + d -> v(y + d)."""
     h, w = ref.shape
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     vr, vc = v_row.astype(np.float32), v_col.astype(np.float32)
     warped = cv2.remap(mov, xx + vc, yy + vr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    dr, dc = optical_flow_ilk(ref, warped, radius=7, num_warp=2)
+    dr, dc = lucas_kanade(ref, warped, radius=7, num_warp=2)
     dr = cv2.GaussianBlur(np.clip(dr, -clip_px, clip_px).astype(np.float32), (0, 0), sigma_px)
     dc = cv2.GaussianBlur(np.clip(dc, -clip_px, clip_px).astype(np.float32), (0, 0), sigma_px)
     vr2 = cv2.remap(vr, xx + dc, yy + dr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
