@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from finger3d.config import PipelineConfig
+from finger3d.evaluation.compare import found_polarity
 from finger3d.units import PRINT_PIXEL_MM
 
 from . import adapter
@@ -340,9 +341,8 @@ class Comparisons:
             return
         card = self.result.unwarps[method]
         outcome = compare(card.image, card.mask, self.reference, self.polarity)
-        c = outcome.comparison
-        if self.polarity == "auto" and c is not None and c.alignment_method == "minutiae":
-            self.polarity = "inverted" if c.polarity_inverted else "same"
+        if self.polarity == "auto" and outcome.comparison is not None:
+            self.polarity = found_polarity(outcome.comparison) or "auto"
         if self.result.reference is self.reference:  # a newer reference supersedes this one
             card.outcome = outcome
             self.emit(self.result, f"compare:{method}")

@@ -385,6 +385,16 @@ def compare_prints(print_image: ImageInput, reference_image: ImageInput | Prepar
         n_print_minutiae=len(tp), n_reference_minutiae=len(tr), flow_method=flow, timings=timings)
 
 
+def found_polarity(comparison: Comparison) -> Literal["same", "inverted"] | None:
+    """The ridge polarity a comparison found, to give the other prints of the same photo
+    (``polarity=``): they share it, and one check on a well-aligned print is surer than one per
+    print (on a poorly aligned raw print the automatic check can flip). None when the alignment
+    was by image registration (not trusted for it)."""
+    if comparison.alignment_method != "minutiae":
+        return None
+    return "inverted" if comparison.polarity_inverted else "same"
+
+
 def comparison_files(comparison: Comparison, prefix: str = "") -> dict[str, bytes]:
     """The pictures of a comparison as PNG bytes, by file name (``prefix`` + name):
     ``heatmap.png`` (residual distortion, mm, with colour bar), ``checkerboard.png``,
