@@ -263,3 +263,24 @@ def test_run_with_reference_puts_the_comparison_in_report_json(tmp_path, capsys)
     err = capsys.readouterr().err
     assert code == 3 and err.count("\n") == 1 and "none.png: no such file" in err
     assert not (tmp_path / "run2" / "report.json").exists()
+
+
+@needs_stages
+def test_residual_table_of_one_ds1_finger():
+    """finger3d.evaluation.residuals on one bundled ds1 front photo against its other capture's
+    device print: every method scored, the common area inside every overlap, the counts said."""
+    import finger3d
+    from finger3d.evaluation.residuals import ResidualTable, finger_residuals
+
+    ds1 = ROOT / "assets" / "real" / "ds1"
+    rec = finger3d.reconstruct(ds1 / "raw" / "2_6_1_0.png", rig="ds1")
+    methods = ("cylindrical", "raw")
+    row = finger_residuals(rec, ds1 / "sire" / "SIRE-2_6_2.png", methods)
+    for m in methods:
+        assert row[m]["score"] > 40 and 0.05 < row[m]["rms_mm"] < 0.5
+        assert row[m]["rms_common_mm"] is not None and row[m]["overlap_mm2"] >= row["common_overlap_mm2"] > 100
+    assert row["lowest_rms"] in methods and row["lowest_common_rms"] in methods
+    table = ResidualTable(methods, [{"photo": "2_6_1_0.png", **row}])
+    assert table.agreement() == (int(row["lowest_rms_is_highest_score"]), 1)
+    md = table.markdown()
+    assert "| cylindrical |" in md and "| raw |" in md and "of 1 fingers" in md

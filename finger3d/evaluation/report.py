@@ -23,6 +23,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from . import metrics
+from .residuals import ds1_residuals
 
 # ---------------------------------------------------------------------------- paper numbers (%)
 PAPER_CL_C = {"front": {"raw": 4.00, "unwarp": 3.59, "rotate": 4.00, "rotate+unwarp": 3.59},
@@ -770,6 +771,14 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                                                 all(v >= up["raw"] for v in up.values())))
                             paths = plot_roc_det(res.table, "all", figs / f"ds1_all_{tag}")
                             _fig(s, paths, out, f"ROC and DET, real ds1, all views, {key}")
+                residual = ds1_residuals(config=pcfg if cfg.weights else None)
+                numbers["ds1"]["residual distortion, view 0, shipped photos, rig"] = residual.to_dict()
+                s.add("### Residual distortion against the device print, view 0 (shipped photos, rig)", "",
+                      "Each unwarp of each front photo against the device print of the finger's other "
+                      "capture, aligned by a similarity: the NBIS score and the residual distortion "
+                      "(RMS over each print's own overlap and over the overlaps' intersection, the same "
+                      "skin for every method; p90), medians over the fingers "
+                      "(`python tools/ds1_residual.py`).", "", residual.markdown(), "")
                 clock.stop("real ds1", t0)
             else:
                 s.add(f"Not run: the pipeline is unavailable here ({why}). The ds1 photos have no "
