@@ -96,6 +96,9 @@ class NetworkConfig:
                                                  # resampled to this mean ridge period (its
                                                  # training frame), its maps are resampled back;
                                                  # None = the preprocessed frame as it is
+    ridge_share_floor: float | None = None       # lift the ridges' share of the input's contrast
+                                                 # to at least this (network.contrast; the
+                                                 # generator's photos: 0.38-0.52, ds1's 0.19-0.30)
 
 
 @dataclass(frozen=True)

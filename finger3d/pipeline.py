@@ -42,7 +42,7 @@ import numpy as np
 from .config import ASSETS_DIR, IntegrationConfig, NetworkConfig, PipelineConfig, UnwarpConfig
 from .errors import Finger3DError, NoFingerError, ProcessingError
 from .io import decode_image, load_image
-from .units import PIXEL_MM
+from .units import NETWORK_RIDGE_PERIOD_PX, PIXEL_MM
 
 DEFAULT_WEIGHTS = ASSETS_DIR / "weights" / "gradnet.pt"
 UNWARP_METHODS = ("raw", "ellipsoidal", "cylindrical", "nonparametric", "rotate", "rotate+unwarp")
@@ -387,7 +387,10 @@ def _run_network(prep, config: NetworkConfig, name: str | None, timings: dict,
     estimator = get_estimator(config)
     with guarded_stage("network", name, timings, cpu):
         factor = network_frame_factor(prep.input_ridge_period_px * prep.scale, config.input_period_px)
-        out = predict_in_network_frame(estimator, prep.image, prep.mask, factor)
+        period = prep.input_ridge_period_px * prep.scale * factor   # in the frame it sees
+        period = period if np.isfinite(period) and period > 0 else NETWORK_RIDGE_PERIOD_PX
+        out = predict_in_network_frame(estimator, prep.image, prep.mask, factor,
+                                       config.ridge_share_floor, period)
         # pin the NaN-outside-the-mask convention whatever the network returns there
         masked = {attr: _nan_outside(getattr(out, attr), prep.mask)
                   for attr in ("orientation", "period", "gradient")

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def main(argv=None) -> int:
     import finger3d
+    from finger3d.config import NetworkConfig, PipelineConfig
     from finger3d.surface.multiview import common_to_frame, plane_removed_rms
     from finger3d.surface.silhouette import ellipse_prior
     from finger3d.units import PIXEL_MM
@@ -30,7 +31,12 @@ def main(argv=None) -> int:
     ap.add_argument("--ds1", type=Path, default=ROOT / "assets" / "real" / "ds1")
     ap.add_argument("--labels", type=Path, default=ROOT / "data-cache" / "sfs-ds1-half")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--ridge-share-floor", type=float, default=None,
+                    help="NetworkConfig.ridge_share_floor (lift the ridges before the network)")
+    ap.add_argument("--weights", type=Path, default=None, help="network weights (default: shipped)")
     args = ap.parse_args(argv)
+    config = PipelineConfig(network=NetworkConfig(weights=args.weights,
+                                                  ridge_share_floor=args.ridge_share_floor))
     rows: dict[str, dict[str, list[float]]] = {}
     per_photo = {}
     for lab in sorted(args.labels.glob("*_1_[012].npz")):
@@ -38,7 +44,7 @@ def main(argv=None) -> int:
         if not photos:
             continue
         view = lab.stem[-1]
-        rec = finger3d.reconstruct(str(photos[0]), rig="ds1")
+        rec = finger3d.reconstruct(str(photos[0]), config, rig="ds1")
         with np.load(lab) as z:
             d_l, _, m_l = common_to_frame(z["depth"], z["gradient"], z["mask"], z["to_common"],
                                           rec.transform, rec.prep.shape)

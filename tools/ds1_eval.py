@@ -86,6 +86,9 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="raw,ellipsoidal,cylindrical,rotate,rotate+unwarp")
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: this process)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
+    ap.add_argument("--ridge-share-floor", type=float, default=None,
+                    help="NetworkConfig.ridge_share_floor (lift the ridges before the network)")
+    ap.add_argument("--weights", type=Path, default=None, help="network weights (default: shipped)")
     args = ap.parse_args(argv)
     log = lambda m: print(m, file=sys.stderr)  # noqa: E731
     t0 = time.perf_counter()
@@ -97,7 +100,11 @@ def main(argv=None) -> int:
         # calibrated at the photos' size: image_size must describe them
         rig = V.RigBySubject(loso_rigs(args.ds1, base, log), base)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-    source = V.PipelineSource(contact_scale=1.0, rig=rig)
+    from finger3d.config import NetworkConfig, PipelineConfig
+
+    config = PipelineConfig(network=NetworkConfig(weights=args.weights,
+                                                  ridge_share_floor=args.ridge_share_floor))
+    source = V.PipelineSource(config=config, contact_scale=1.0, rig=rig)
     with V.Runner(workers=args.workers) as runner:
         res = V.ds1_experiment(source, args.ds1, methods, runner)
     rows = list(res.median_genuine)

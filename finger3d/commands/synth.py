@@ -51,6 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--period-variation", type=float, default=SynthConfig.period_variation,
                         metavar="F", help="scale of the ridge period's variation over a finger "
                         f"(default {SynthConfig.period_variation:g}; 0: one period per finger)")
+    parser.add_argument("--imaging", default="default", choices=["default", "ds1"],
+                        help="imaging profile: the generator's own ranges, or ds1-like ridge "
+                             "contrast and sensor noise (docs/synth.md, 'Against real photos')")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -66,7 +69,8 @@ def _record_settings(out: Path, settings: dict) -> None:
     if path.exists():
         try:
             old = json.loads(path.read_text())
-            old = {"period_variation": 1.0, **old}   # records from before the option existed
+            old = {"period_variation": 1.0, "imaging": "default", **old}   # records from before
+                                                                           # the options existed
         except (ValueError, TypeError):
             raise ConfigError(f"{path}: not a readable settings record (JSON); remove it or "
                               "choose another --out") from None
@@ -93,7 +97,8 @@ def _make_one(index: int, seed: int, views: tuple[str, ...], captures: int, cont
 
     cfg = replace(SynthConfig(), tip_direction=settings["tip_direction"],
                   pitch_sd_deg=settings["pitch_sd_deg"], roll_sd_deg=settings["roll_sd_deg"],
-                  period_variation=settings["period_variation"])
+                  period_variation=settings["period_variation"],
+                  imaging_profile=settings.get("imaging", "default"))
     sample = generate_finger(finger_seed(seed, index), views=views, captures=captures,
                              contact=contact, config=cfg, finger=index)
     return write_finger(sample, out, compresslevel=compress if compress == "lzma" else int(compress))
@@ -123,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_writable_dir(args.out)
     settings = {"seed": args.seed, "tip_direction": args.tip_direction,
                 "pitch_sd_deg": float(args.pitch_sd), "roll_sd_deg": float(args.roll_sd),
-                "period_variation": float(args.period_variation)}
+                "period_variation": float(args.period_variation), "imaging": args.imaging}
     _record_settings(Path(out), settings)
     indices = range(args.start, args.start + args.fingers)
     rows: list[dict] = []

@@ -15,7 +15,8 @@ import time
 import cv2
 import numpy as np
 
-from ..units import PIXEL_MM
+from ..units import NETWORK_RIDGE_PERIOD_PX, PIXEL_MM
+from .contrast import lift_ridge_share
 
 __all__ = ["network_frame_factor", "predict_in_network_frame"]
 
@@ -58,15 +59,22 @@ def cells_to_frame(cells: np.ndarray, shape: tuple[int, int], network_shape: tup
     return out
 
 
-def predict_in_network_frame(estimator, image: np.ndarray, mask: np.ndarray, factor: float):
+def predict_in_network_frame(estimator, image: np.ndarray, mask: np.ndarray, factor: float,
+                             ridge_share_floor: float | None = None,
+                             period_px: float = NETWORK_RIDGE_PERIOD_PX):
     """``estimator.predict`` on ``image`` / ``mask`` resampled by ``factor``, its maps sent back
     to the shape of ``image`` (orientation through its doubled-angle vector, period / factor,
     gradient unchanged: slope is dimensionless). ``factor`` 1 calls ``predict`` directly.
+    ``ridge_share_floor``: lift the ridges' share of the input's contrast to at least this
+    (``network.contrast``; None = off) in the frame the network sees, whose mean ridge period
+    is ``period_px``.
 
     The network's 1/8 cells go straight to the preprocessed frame (``cells_to_frame``: one
     bilinear interpolation, where upsampling them to the network frame and resizing that back
     took two and ~25 ms more on a full-size ds1 photo)."""
     if factor == 1.0:
+        if ridge_share_floor is not None:
+            image = lift_ridge_share(image, mask, ridge_share_floor, period_px)[0]
         return estimator.predict(image, mask)
     from .infer import NetworkOutput, _fill_outside
 
@@ -76,6 +84,8 @@ def predict_in_network_frame(estimator, image: np.ndarray, mask: np.ndarray, fac
     interp = cv2.INTER_LINEAR if factor > 1 else cv2.INTER_AREA
     img_n = cv2.resize(np.asarray(image, np.float32), size, interpolation=interp)
     mask_n = cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_LINEAR) >= 0.5
+    if ridge_share_floor is not None:
+        img_n = lift_ridge_share(img_n, mask_n, ridge_share_floor, period_px)[0]
     cells = estimator.predict_cells(img_n, mask_n)
     m8 = cells["mask8"] if cells["mask8"].any() else np.ones_like(cells["mask8"])
     stack = [cells["slope"] * np.float32(PIXEL_MM)]

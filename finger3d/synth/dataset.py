@@ -50,6 +50,8 @@ class SynthConfig:
     crease_mm: float = 22.0                        # ridges end this far below the pad centre
     growth: GaborGrowth = field(default_factory=GaborGrowth)
     period_variation: float = 1.0                  # scale of the ridge period's variation (0: flat)
+    imaging_profile: str = "default"               # render.IMAGING_PROFILES: "ds1" = ds1-like
+                                                   # ridge contrast and sensor noise
 
 
 @dataclass
@@ -176,7 +178,7 @@ def generate_finger(seed: int, views=("front", "left", "right"), captures: int =
             pose = place_finger(camera, axis_pt, yaw, roll0 + config.side_roll_deg / 45.0 *
                                 VIEW_ROLLS_DEG[view], pitch, config.tip_direction, target,
                                 distance + float(b_pad))
-            imaging = random_imaging(rng)
+            imaging = random_imaging(rng, config.imaging_profile)
             meta = {**base_meta, "capture": k, "view": view, "distance_mm": float(distance)}
             image, truth = render_capture(shape, tables, texture, camera, pose, imaging, rng, meta)
             per_view[view] = Capture(image, truth)

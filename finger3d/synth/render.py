@@ -14,7 +14,7 @@ Frames and units: see ``camera.py`` (camera frame) and ``truth.py`` (maps).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import cv2
 import numpy as np
@@ -57,28 +57,46 @@ class Imaging:
         return asdict(self)
 
 
-def random_imaging(rng_or_seed) -> Imaging:
-    """Draw lighting, optics and sensor parameters of one capture."""
+#: imaging profiles: "default" (the generator's own ranges) and "ds1" (ridge contrast and sensor
+#: noise brought to the ds1 rig's photos, measured by ``tools/domain_gap.py``: the default draws
+#: 3-4x their ridge contrast and 4x their background noise; docs/synth.md)
+IMAGING_PROFILES = ("default", "ds1")
+
+
+def random_imaging(rng_or_seed, profile: str = "default") -> Imaging:
+    """Draw lighting, optics and sensor parameters of one capture.
+
+    ``profile`` "ds1" draws the same random numbers as "default" (so the two sets share every
+    other parameter) and maps them to ds1-like ranges: ridge contrast 0.07-0.17 instead of
+    0.25-0.55, read noise 0.001-0.004 instead of 0.004-0.015, shot noise 0.0001-0.0006 instead
+    of 0.0005-0.003."""
+    if profile not in IMAGING_PROFILES:
+        raise ValueError(f"unknown imaging profile {profile!r} (one of {IMAGING_PROFILES})")
     rng = as_rng(rng_or_seed)
     n_lights = int(rng.integers(1, 4))
     ang0 = rng.uniform(0, 2 * np.pi)
     lights = tuple((float(r * np.cos(a)), float(r * np.sin(a)), float(rng.uniform(-5, 5)))
                    for a, r in zip(ang0 + np.arange(n_lights) * 2 * np.pi / n_lights,
                                    rng.uniform(15, 45, n_lights)))
-    return Imaging(polarity=str(rng.choice(["dark", "bright"])),
-                   skin_albedo=float(rng.uniform(0.55, 0.85)),
-                   ridge_contrast=float(rng.uniform(0.25, 0.55)),
-                   ambient=float(rng.uniform(0.08, 0.2)), diffuse=float(rng.uniform(0.7, 0.95)),
-                   specular=float(rng.uniform(0.03, 0.15)), shininess=float(rng.uniform(8, 40)),
-                   lights_mm=lights, background=str(rng.choice(["dark", "cluttered"])),
-                   background_level=float(rng.uniform(0.02, 0.12)),
-                   focus_offset_mm=float(rng.normal(0.0, 1.0)),
-                   defocus_px_per_mm=float(rng.uniform(0.12, 0.3)),
-                   optics_sigma_px=float(rng.uniform(0.3, 0.7)),
-                   vignetting=float(rng.uniform(0.05, 0.3)),
-                   read_noise=float(rng.uniform(0.004, 0.015)),
-                   shot_noise=float(rng.uniform(0.0005, 0.003)),
-                   exposure=float(rng.uniform(0.85, 1.15)))
+    imaging = Imaging(polarity=str(rng.choice(["dark", "bright"])),
+                      skin_albedo=float(rng.uniform(0.55, 0.85)),
+                      ridge_contrast=float(rng.uniform(0.25, 0.55)),
+                      ambient=float(rng.uniform(0.08, 0.2)), diffuse=float(rng.uniform(0.7, 0.95)),
+                      specular=float(rng.uniform(0.03, 0.15)), shininess=float(rng.uniform(8, 40)),
+                      lights_mm=lights, background=str(rng.choice(["dark", "cluttered"])),
+                      background_level=float(rng.uniform(0.02, 0.12)),
+                      focus_offset_mm=float(rng.normal(0.0, 1.0)),
+                      defocus_px_per_mm=float(rng.uniform(0.12, 0.3)),
+                      optics_sigma_px=float(rng.uniform(0.3, 0.7)),
+                      vignetting=float(rng.uniform(0.05, 0.3)),
+                      read_noise=float(rng.uniform(0.004, 0.015)),
+                      shot_noise=float(rng.uniform(0.0005, 0.003)),
+                      exposure=float(rng.uniform(0.85, 1.15)))
+    if profile == "ds1":
+        imaging = replace(imaging, ridge_contrast=0.07 + (imaging.ridge_contrast - 0.25) / 0.30 * 0.10,
+                          read_noise=0.001 + (imaging.read_noise - 0.004) / 0.011 * 0.003,
+                          shot_noise=0.0001 + (imaging.shot_noise - 0.0005) / 0.0025 * 0.0005)
+    return imaging
 
 
 # ------------------------------------------------------------------------------ ray casting
