@@ -37,6 +37,8 @@ GOAL_WORKER_MB = 1500.0
 #: ds1 photo, reconstruction + ellipsoidal, and a warm ``finger3d run`` with every export
 GOALS_23 = {"pipeline+ellipsoidal, full size": 0.10, "reconstruction+ellipsoidal": 0.010,
             "run with every export": 1.0}
+#: issue 21's goal (s, one core): one three-view capture fused into one print
+GOAL_FUSION = 1.5
 #: the rows of the per-photo stage table (rec.timings keys; "pp:" = preprocessing sub-stages)
 PHOTO_ROWS = ("load", "preprocess", "pp:segment", "pp:enhance", "pp:yaw", "pp:period",
               "pp:warp", "pp:quality", "finger_check", "network", "integration",
@@ -69,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "no rig), the shipped half-size copy and the synthetic sample")
     parser.add_argument("--export-repeats", type=int, default=3,
                         help="warm runs of reconstruct + every export (finger3d run's work, "
+                             "default 3; 0 skips it)")
+    parser.add_argument("--fusion-repeats", type=int, default=3,
+                        help="runs of the three-view fusion of one ds1 capture (finger3d.reconstruct_views, "
                              "default 3; 0 skips it)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     add_config_arguments(parser)
@@ -287,6 +292,36 @@ def print_runtimes(rows: list[dict], repeats: int, threads: int) -> None:
               f"{note}")
 
 
+def fusion_capture() -> tuple[str, list[Path]]:
+    """(label, the three views) of the capture the fusion is timed on: ds1 1_1 capture 1 at full
+    size where the shared data set is present, else the shipped half-size copy."""
+    full = [FULL_SIZE_DS1.with_name(f"1_1_1_{v}.png") for v in range(3)]
+    if all(p.exists() for p in full):
+        return "ds1 1_1 full size", full
+    half = default_bench_image().parent
+    return "ds1 1_1 half size (shipped)", [half / f"1_1_1_{v}.png" for v in range(3)]
+
+
+def time_fusion(views: list[Path], config, repeats: int) -> dict:
+    """Median wall and CPU seconds of ``reconstruct_views`` on one capture (after a warm-up),
+    beside the single-view pipeline + ellipsoidal unwarp on its front view."""
+    from ..fusion import reconstruct_views
+    from ..pipeline import reconstruct
+
+    reconstruct_views(views, "ds1")
+    fused, single = [], []
+    for _ in range(max(1, repeats)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        reconstruct_views(views, "ds1")
+        fused.append((time.perf_counter() - t0, time.process_time() - c0))
+        t0, c0 = time.perf_counter(), time.process_time()
+        reconstruct(views[0], config, rig="ds1").unwarp("ellipsoidal")
+        single.append((time.perf_counter() - t0, time.process_time() - c0))
+    med = lambda runs, i: statistics.median(r[i] for r in runs)  # noqa: E731
+    return {"fused_wall": med(fused, 0), "fused_cpu": med(fused, 1),
+            "single_wall": med(single, 0), "single_cpu": med(single, 1)}
+
+
 def time_batch(image: Path, n_images: int, worker_counts: list[int], config, options) -> dict:
     """Throughput (images/s, cluster start excluded) and peak RSS per worker for each count."""
     from ..batch import list_inputs, run_batch
@@ -397,6 +432,15 @@ def run(args: argparse.Namespace) -> int:
               f"NFIQ2 {options.nfiq2}): {ex['seconds']:.3f} s median of {args.export_repeats} "
               f"(goal <= {g:.1f} s: {'met' if ex['seconds'] <= g else 'NOT met'}); export: {parts}")
         result["export"] = ex
+    if args.fusion_repeats > 0:
+        label, views = fusion_capture()
+        fu = time_fusion(views, config, args.fusion_repeats)
+        print(f"\nthree-view fusion, {label} (finger3d.reconstruct_views, median of "
+              f"{args.fusion_repeats}): {fu['fused_wall']:.3f} s wall, {fu['fused_cpu']:.3f} s CPU "
+              f"(goal <= {GOAL_FUSION:.1f} s on one core: "
+              f"{'met' if fu['fused_cpu'] <= GOAL_FUSION else 'NOT met'}); the single-view pipeline "
+              f"+ ellipsoidal on its front view {fu['single_wall']:.3f} s wall, {fu['single_cpu']:.3f} s CPU")
+        result["fusion"] = {"capture": label, **fu}
     if args.batch_images > 0:
         counts = [int(c) for c in args.batch_workers.split(",") if c.strip()]
         batch = time_batch(Path(image_path), args.batch_images, counts, config, options)
