@@ -29,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ours", action="store_true", help="skip the shipped network (baselines only)")
     p.add_argument("--include", type=Path, action="append", default=[], metavar="CSV",
                    help="merge per-capture errors of an earlier run (its --csv) into the table")
+    p.add_argument("--ridge-share-floor", type=float, default=None, metavar="F",
+                   help="lift the ridges' share of the network input to F first "
+                        "(NetworkConfig.ridge_share_floor; default: off)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -52,6 +55,10 @@ def run(args: argparse.Namespace) -> int:
     if args.no_ours:
         methods = [m for m in methods if not m.name.startswith("ours")]
     import dataclasses
+
+    if args.ridge_share_floor is not None:
+        methods = [dataclasses.replace(m, ridge_share_floor=args.ridge_share_floor)
+                   if m.kind == "network" else m for m in methods]
 
     from ..config import IntegrationConfig
 

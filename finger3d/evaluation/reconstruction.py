@@ -220,6 +220,7 @@ class Method:
     weights: str | None = None      # for "network"
     threads: int = 1                # torch threads for "network"
     refine: bool = True             # "network": apply the refiner stored with the weights
+    ridge_share_floor: float | None = None   # "network": NetworkConfig.ridge_share_floor
     _estimator: Any = field(default=None, repr=False)
 
     def run(self, prep: Any, truth: dict[str, np.ndarray]
@@ -231,7 +232,12 @@ class Method:
                 # one thread: on a shared, oversubscribed CPU two torch threads ran ~10x slower
                 self._estimator = GradientEstimator(self.weights, threads=self.threads,
                                                     refine=self.refine)
-            out = self._estimator.predict(prep.image, prep.mask)
+            image = prep.image
+            if self.ridge_share_floor is not None:      # the frame is the network's (10 px)
+                from ..network.contrast import lift_ridge_share
+
+                image = lift_ridge_share(image, prep.mask, self.ridge_share_floor)[0]
+            out = self._estimator.predict(image, prep.mask)
             return out.gradient, out.orientation, out.period
         if self.kind == "ellipse":
             from ..surface.silhouette import ellipse_prior
