@@ -465,12 +465,17 @@ def test_report_claim_and_goal_checks():
 
 
 def test_a_set_recorded_before_a_later_generator_field_is_still_recognised():
-    """Sets recorded before SynthConfig.period_variation existed were made with its default."""
+    """Sets recorded before SynthConfig.period_variation (then imaging_profile) existed were
+    made with their defaults."""
     from finger3d.synth.dataset import SynthConfig
 
     want = P.set_record(P.UNSW_LAYOUT)
-    legacy = dict(want, synth_config=want["synth_config"].replace(", period_variation=1.0", ""))
-    assert legacy != want and P._same_set(legacy, want)
+    before_profile = dict(want, synth_config=want["synth_config"].replace(", imaging_profile='default'", ""))
+    assert before_profile != want and P._same_set(before_profile, want)
+    legacy = dict(want, synth_config=before_profile["synth_config"].replace(", period_variation=1.0", ""))
+    assert legacy != before_profile and P._same_set(legacy, want)
+    ds1_like = SynthConfig(imaging_profile="ds1")
+    assert not P._same_set(before_profile, P.set_record(P.UNSW_LAYOUT, ds1_like), ds1_like)
     other_layout = dict(legacy, layout=P.set_record(P.CL2C_LAYOUT)["layout"])
     assert not P._same_set(other_layout, want)
     flat = SynthConfig(period_variation=0.0)

@@ -319,7 +319,7 @@ def _make_finger(index: int, out: str, layout: SynthLayout, config) -> tuple[lis
 SET_RECORD = "evaluation_set.json"
 #: SynthConfig fields added after sets were first recorded: a record without one was made with
 #: its default (which leaves the generator's output unchanged)
-LATER_SYNTH_FIELDS = ("period_variation",)
+LATER_SYNTH_FIELDS = ("period_variation", "imaging_profile")   # in the order they were added
 
 
 def set_record(layout: SynthLayout, synth_config=None) -> dict:
@@ -346,12 +346,18 @@ def _same_set(old: dict, want: dict, synth_config=None) -> bool:
         return True
     cfg = synth_config if synth_config is not None else ds.SynthConfig()
     defaults = ds.SynthConfig()
-    if any(getattr(cfg, f) != getattr(defaults, f) for f in LATER_SYNTH_FIELDS):
+    if old.get("layout") != want["layout"]:
         return False
-    legacy = repr(cfg)
-    for f in LATER_SYNTH_FIELDS:
-        legacy = legacy.replace(f", {f}={getattr(cfg, f)!r}", "")
-    return old.get("layout") == want["layout"] and old.get("synth_config") == legacy
+    for k in range(1, len(LATER_SYNTH_FIELDS) + 1):     # a record from before the last k fields
+        later = LATER_SYNTH_FIELDS[-k:]
+        if any(getattr(cfg, f) != getattr(defaults, f) for f in later):
+            return False
+        legacy = repr(cfg)
+        for f in later:
+            legacy = legacy.replace(f", {f}={getattr(cfg, f)!r}", "")
+        if old.get("synth_config") == legacy:
+            return True
+    return False
 
 
 def make_synthetic_set(out: str | os.PathLike, layout: SynthLayout, n_fingers: int, runner=None,
