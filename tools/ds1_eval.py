@@ -26,8 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def loso_rigs(ds1: Path, base, log) -> dict:
-    """Subject -> the bundled rig with each view's ppi calibrated on the *other* subjects."""
+def loso_rigs(ds1: Path, base, log, config=None) -> dict:
+    """Subject -> the bundled rig with each view's ppi calibrated on the *other* subjects (with
+    the pipeline ``config``, so that ``--weights`` calibrates with the network it scores)."""
     from finger3d.calibration import calibrate, pair_photos
 
     pairs = pair_photos(ds1 / "raw", ds1 / "sire", other_capture=False)
@@ -35,7 +36,7 @@ def loso_rigs(ds1: Path, base, log) -> dict:
     rigs = {}
     for s in subjects:
         train = [p for p in pairs if p.finger.split("_")[0] != s]
-        cal = calibrate(train, bootstrap=100, log=log)
+        cal = calibrate(train, bootstrap=100, config=config, log=log)
         by_view = {v.view: v for v in cal.views}
         views = tuple(dataclasses.replace(
             rv, input_ppi=by_view[str(rv.index)].input_ppi * (rv.image_size[0] / by_view[str(rv.index)].image_size[0]
@@ -92,18 +93,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     log = lambda m: print(m, file=sys.stderr)  # noqa: E731
     t0 = time.perf_counter()
+    from finger3d.config import NetworkConfig, PipelineConfig
+
+    config = PipelineConfig(network=NetworkConfig(weights=args.weights,
+                                                  ridge_share_floor=args.ridge_share_floor))
     rig = None
     if args.scale == "rig":
         rig = load_rig(args.rig)
     elif args.scale == "loso":
         base = load_rig(args.rig)
         # calibrated at the photos' size: image_size must describe them
-        rig = V.RigBySubject(loso_rigs(args.ds1, base, log), base)
+        rig = V.RigBySubject(loso_rigs(args.ds1, base, log, config), base)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-    from finger3d.config import NetworkConfig, PipelineConfig
-
-    config = PipelineConfig(network=NetworkConfig(weights=args.weights,
-                                                  ridge_share_floor=args.ridge_share_floor))
     source = V.PipelineSource(config=config, contact_scale=1.0, rig=rig)
     with V.Runner(workers=args.workers) as runner:
         res = V.ds1_experiment(source, args.ds1, methods, runner)
