@@ -159,7 +159,7 @@ def render_outputs(rec: Reconstruction, options: ExportOptions = ExportOptions()
             files.update(render_views(rec))
             export_timings["render"] = time.perf_counter() - t
 
-        for method, future in pending.items():     # the files in the serial run's order
+        for method, future in pending.items():     # NBIS results, in the order of the methods
             template, quality, seconds, reason = future.result()
             stem, info = method_file_stem(method), prints[method]
             if reason is not None:
