@@ -99,14 +99,16 @@ def figure(groups: dict[str, list], crops: dict[str, list[np.ndarray]], path: Pa
     for g, stats in groups.items():
         p = np.array([s.spectrum_power / s.spectrum_power[1:].sum() for s in stats])
         ax.semilogy(stats[0].spectrum_cpmm[1:], np.median(p, 0)[1:], colours[g], label=g)
-    ax.set_xlabel("cycles / mm"), ax.set_ylabel("power (share)"), ax.set_title("pad window spectrum", fontsize=9)
+    ax.set_xlabel("cycles / mm"), ax.set_ylabel("power (share)")
+    ax.set_title("pad window spectrum", fontsize=9)
     ax.legend(fontsize=7)
     ax = fig.add_axes((0.60, 0.08, 0.17, 0.36))
     from finger3d.evaluation.domain import ANGLE_BINS_DEG
     mids = 0.5 * (np.array(ANGLE_BINS_DEG) + np.array(ANGLE_BINS_DEG[1:] + (90.0,)))
     for g, stats in groups.items():
         ax.plot(mids, np.nanmedian([s.contrast_by_angle for s in stats], 0), "o-", color=colours[g])
-    ax.set_xlabel("surface angle, deg"), ax.set_ylabel("ridge contrast"), ax.set_title("contrast vs slope", fontsize=9)
+    ax.set_xlabel("surface angle, deg"), ax.set_ylabel("ridge contrast")
+    ax.set_title("contrast vs slope", fontsize=9)
     ax = fig.add_axes((0.81, 0.08, 0.17, 0.36))
     for g, stats in groups.items():
         ax.plot((np.arange(16) + 0.5) / 16, np.median([s.histogram for s in stats], 0), color=colours[g])

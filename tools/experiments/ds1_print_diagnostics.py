@@ -43,7 +43,8 @@ def make_prints(ds1: Path, cache: Path) -> None:
     for s in ds1_samples(ds1):
         if s.kind == "contact":
             p = contact_print(s)
-            out[f"sire|{s.finger}|{s.capture}|img"], out[f"sire|{s.finger}|{s.capture}|mask"] = p.image, p.mask
+            key = f"sire|{s.finger}|{s.capture}"
+            out[f"{key}|img"], out[f"{key}|mask"] = p.image, p.mask
         elif s.capture == 1:
             for m, p in source(s, METHODS).items():
                 out[f"photo|{s.finger}|{s.view}|{m}|img"] = p.image
@@ -87,7 +88,8 @@ def gabor_enhance(image: np.ndarray, mask: np.ndarray, n_orientations: int = 16,
             half = int(np.ceil(3 * sig))
             yy, xx = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
             t = np.radians(i * 180.0 / n_orientations)
-            k = np.exp(-(xx ** 2 + yy ** 2) / (2 * sig ** 2)) * np.cos(2 * np.pi * (xx * np.sin(t) + yy * np.cos(t)) / period)
+            across = xx * np.sin(t) + yy * np.cos(t)         # across the ridges
+            k = np.exp(-(xx ** 2 + yy ** 2) / (2 * sig ** 2)) * np.cos(2 * np.pi * across / period)
             k -= k.mean()
             resp += wt * cv2.filter2D(norm, cv2.CV_32F, (k / (np.abs(k).sum() / 2)).astype(np.float32))
     out = np.clip(0.5 + resp / (3.0 * float(np.std(resp[mask]) or 1.0)), 0, 1)
@@ -142,7 +144,7 @@ def main(argv=None) -> int:
             def __init__(self, img, mask):
                 self.native = ex.extract_minutiae(matching._png_bytes(img, 500, mask)[0])
         extract = lambda img, mask: _T(img, mask)  # noqa: E731
-    prep = (lambda img, mask: gabor_enhance(img, mask)) if args.check == "enhance" else (lambda img, mask: img)
+    prep = gabor_enhance if args.check == "enhance" else (lambda img, mask: img)
 
     def tmpl(key: tuple, enhance: bool = False):
         img, mask = d["|".join(key) + "|img"], d["|".join(key) + "|mask"]

@@ -89,7 +89,8 @@ def main(argv=None) -> int:
         diff = [float(np.abs(a - b).max()) for a, b in zip(out, ref)]
         rms = float(np.sqrt(np.mean((out[1] - ref[1]) ** 2)))
         print(f"{name:>10}: {1e3 * np.median(times):6.1f} ms; max |diff| mask/slope/vector/period "
-              + " / ".join(f"{d:.3g}" for d in diff) + f"; slope RMS diff {rms:.3f} (slope sd {ref[1].std():.3f})")
+              + " / ".join(f"{d:.3g}" for d in diff)
+              + f"; slope RMS diff {rms:.3f} (slope sd {ref[1].std():.3f})")
     return 0
 
 
