@@ -415,7 +415,7 @@ def test_report_writes_pairs_seeds_and_numbers_traceable_to_eval_match(unsw_smal
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "unsw").symlink_to(unsw_root)   # the report's set folder: DATA/unsw
     cfg = ReportConfig(out=tmp_path / "rep", n_unsw=n, workers=0, data_dir=tmp_path / "data",
-                       sources=("truth-uv",), skip=("fvc", "cl2c", "ds1", "recon", "gallery", "unwarp"),
+                       sources=("truth-uv",), skip=("fvc", "cl2c", "ds1", "fusion", "recon", "gallery", "unwarp"),
                        increase_pairs=0, synth_config=_small_config())
     path = run_report(cfg, log=lambda m: None)
     text = path.read_text()

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 HELP = "run all evaluations (matching, unwarping, real data, reconstruction) and write a report"
-SKIPPABLE = ("fvc", "unsw", "unwarp", "cl2c", "ds1", "recon", "gallery")
+SKIPPABLE = ("fvc", "unsw", "unwarp", "cl2c", "ds1", "fusion", "recon", "gallery")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,4 +1,4 @@
-"""Evaluation of fused multi-view prints on synthetic captures (known geometry).
+"""Evaluation of fused multi-view prints: on synthetic captures (known geometry) and on ds1.
 
 * :func:`synthetic_geometry`: the :class:`finger3d.fusion.ViewGeometry` of synthetic views from
   their truth (camera angle = the view's roll minus the front's, ppi and distance at the axis).
@@ -6,18 +6,22 @@
   rolled print (the truth ``uv`` of the photo pixel it samples) against where the print puts it,
   after the best rigid motion (rotation + translation; the print's origin and in-plane angle are
   free): RMS in mm, and the same after the best similarity (scale free) with that scale.
+* :func:`ds1_fusion`: each ds1 finger's fused print against the device print of its other
+  capture (NBIS), beside each view's own print and the device's own fusion.
+* :func:`synthetic_fusion`: a synthetic three-view set's position error and CL-C figures.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import cv2
 import numpy as np
 
 from ..units import MM_PER_INCH, PRINT_PIXEL_MM
 
-__all__ = ["synthetic_geometry", "PositionError", "position_error", "fit_motion"]
+__all__ = ["synthetic_geometry", "PositionError", "position_error", "fit_motion", "MatchFigure",
+           "match_figure", "Ds1Fusion", "ds1_fusion", "SyntheticFusion", "synthetic_fusion"]
 
 
 def synthetic_geometry(truths: Sequence, names: Sequence[str] | None = None,
@@ -118,3 +122,200 @@ def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     out = cv2.remap(np.nan_to_num(img).astype(np.float32), mx, my, **kw).ravel()[:n]
     valid = cv2.remap(ok, mx, my, **kw).ravel()[:n]
     return np.where(valid > 0.999, out, np.nan)
+
+
+# --------------------------------------------------------------------------------------------
+# matching figures of fused prints (ds1 and synthetic three-view sets)
+# --------------------------------------------------------------------------------------------
+@dataclass
+class MatchFigure:
+    """Every probe against every reference (NBIS bozorth3); genuine where the fingers agree."""
+
+    median_genuine: float
+    eer_percent: float | None   # None without impostor pairs (one finger)
+    genuine: list[int]
+    impostor_max: int | None
+
+    def to_dict(self) -> dict:
+        return {"median_genuine": self.median_genuine, "eer_percent": self.eer_percent,
+                "genuine": self.genuine, "impostor_max": self.impostor_max}
+
+
+def match_figure(probes: Mapping[str, Any], references: Mapping[str, Any]) -> MatchFigure:
+    """:class:`MatchFigure` of ``{finger: template}`` probes against ``{finger: template}``
+    references (templates of :func:`finger3d.evaluation.matching.extract`)."""
+    from . import matching, metrics
+
+    scores = {(f, g): matching.compare(t, r) for f, t in probes.items() for g, r in references.items()}
+    gen = [int(s) for (f, g), s in scores.items() if f == g]
+    imp = [int(s) for (f, g), s in scores.items() if f != g]
+    return MatchFigure(float(np.median(gen)), float(metrics.eer(gen, imp).percent) if imp else None,
+                       gen, max(imp) if imp else None)
+
+
+def _eer_text(m: MatchFigure) -> str:
+    return "—" if m.eer_percent is None else f"{m.eer_percent:.2f}%"
+
+
+@dataclass
+class Ds1Fusion:
+    """The fused print of each ds1 finger's capture 1 against the device print of capture 2.
+
+    fused: the fused print. views: each view's own print in the fused geometry
+    (``mv.view_print``). device: the device print of capture 1 against that of capture 2 (None
+    without capture-1 device prints). cpu_s_per_capture: median CPU s of ``reconstruct_views``.
+    skipped: {finger: {view: reason}} for views the finger check left out."""
+
+    root: str
+    fingers: list[str]
+    fused: MatchFigure
+    views: dict[str, MatchFigure]
+    device: MatchFigure | None
+    cpu_s_per_capture: float
+    skipped: dict[str, dict[str, str]]
+
+    def to_dict(self) -> dict:
+        return {"root": self.root, "fingers": self.fingers, "fused": self.fused.to_dict(),
+                "views": {k: v.to_dict() for k, v in self.views.items()},
+                "device": self.device.to_dict() if self.device else None,
+                "cpu_s_per_capture": self.cpu_s_per_capture, "skipped": self.skipped}
+
+    def markdown(self) -> str:
+        rows = [("fused print", self.fused)]
+        rows += [(f"{k} alone, fused geometry", v) for k, v in self.views.items()]
+        if self.device:
+            rows.append(("device print of capture 1 (the device's own fusion)", self.device))
+        lines = ["| print of capture 1 vs device print of capture 2 | median genuine | EER | impostor max |",
+                 "|---|---|---|---|"]
+        lines += [f"| {name} | {m.median_genuine:.1f} | {_eer_text(m)} | {m.impostor_max} |"
+                  for name, m in rows]
+        return "\n".join(lines)
+
+
+def _silent_fusion(images, **kw):
+    """reconstruct_views with the views' skip warnings kept in ``mv.skipped`` only."""
+    import warnings
+
+    from ..fusion import reconstruct_views
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return reconstruct_views(images, **kw)
+
+
+def ds1_fusion(root, config=None) -> Ds1Fusion:
+    """:class:`Ds1Fusion` of the ds1 set in ``root`` (either layout of
+    :func:`finger3d.evaluation.protocols.ds1_samples`), fused with ``config`` (a
+    :class:`finger3d.fusion.FusionConfig`; None: the default) through the ds1 rig."""
+    import time
+
+    from ..fusion import FusionConfig
+    from . import matching
+    from .protocols import ds1_samples
+    from .verification import contact_print
+
+    config = config or FusionConfig()
+    samples = ds1_samples(root)
+    device = {(s.finger, s.capture): s for s in samples if s.kind == "contact"}
+    fingers = sorted({s.finger for s in samples if s.kind == "contactless" and (s.finger, 2) in device})
+
+    def template(sample):
+        c = contact_print(sample)
+        return matching.extract(c.image, mask=c.mask)
+
+    refs = {f: template(device[(f, 2)]) for f in fingers}
+    fused, per_view, cpu, skipped = {}, {}, [], {}
+    for f in fingers:
+        views = sorted((s for s in samples if s.finger == f and s.kind == "contactless" and s.capture == 1),
+                       key=lambda s: s.view)
+        t = time.process_time()
+        mv = _silent_fusion([s.image for s in views], rig="ds1", config=config)
+        cpu.append(time.process_time() - t)
+        if mv.skipped:
+            skipped[f] = dict(mv.skipped)
+        fused[f] = matching.extract(mv.print.image, mask=mv.print.mask)
+        for v in mv.views:
+            image, mask = mv.view_print(v.name)
+            per_view.setdefault(v.name, {})[f] = matching.extract(image, mask=mask)
+    first = {f: template(device[(f, 1)]) for f in fingers if (f, 1) in device}
+    return Ds1Fusion(str(root), fingers, match_figure(fused, refs),
+                     {k: match_figure(t, refs) for k, t in per_view.items()},
+                     match_figure(first, refs) if len(first) == len(fingers) else None,
+                     float(np.median(cpu)), skipped)
+
+
+@dataclass
+class SyntheticFusion:
+    """Fused prints of a synthetic three-view set against the truth and the contact prints.
+
+    position_error_mm / similarity_mm: medians over the fingers of :func:`position_error`'s RMS
+    (rigid / similarity fit). cl_c: {print: MatchFigure} of the fused print, the oracle's
+    single-view front unwarp (true shape, ellipsoidal) and the exact unwarp of the front (truth
+    uv), each against every finger's contact print."""
+
+    fingers: int
+    position_error_mm: float
+    similarity_mm: float
+    per_finger_mm: list[float]
+    cl_c: dict[str, MatchFigure]
+    cpu_s_per_capture: float
+
+    def to_dict(self) -> dict:
+        return {"fingers": self.fingers, "position_error_rms_mm": self.position_error_mm,
+                "position_error_rms_similarity_mm": self.similarity_mm,
+                "per_finger_rms_mm": self.per_finger_mm, "cpu_s_per_capture": self.cpu_s_per_capture,
+                "cl_c": {k: v.to_dict() for k, v in self.cl_c.items()}}
+
+    def markdown(self) -> str:
+        lines = ["| | value |", "|---|---|",
+                 f"| fused position error vs the exact rolled print, rigid fit (median of {self.fingers}) "
+                 f"| {self.position_error_mm:.3f} mm RMS (similarity fit {self.similarity_mm:.3f}) |"]
+        names = {"fused": "fused print", "oracle": "oracle single-view front unwarp (true shape)",
+                 "exact": "exact unwarp of the front (truth uv)"}
+        lines += [f"| CL-C, {names.get(k, k)} vs contact print | median genuine {m.median_genuine:.1f}, "
+                  f"EER {_eer_text(m)} |" for k, m in self.cl_c.items()]
+        lines.append(f"| CPU per three-view capture | {self.cpu_s_per_capture:.2f} s |")
+        return "\n".join(lines)
+
+
+def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right", "left"),
+                     oracle: bool = True) -> SyntheticFusion:
+    """:class:`SyntheticFusion` of synthetic samples (``finger3d.evaluation.protocols.Sample``
+    with truth; capture 0 of ``views`` per finger, the front first, and one contact print)."""
+    import time
+
+    from . import matching
+    from .verification import OracleSource, TruthUvSource, contact_print, load_truth
+
+    by_finger: dict[str, dict] = {}
+    for s in samples:
+        if s.kind == "contact":
+            by_finger.setdefault(s.finger, {})["contact"] = s
+        elif s.capture == 0 and s.view in views:
+            by_finger.setdefault(s.finger, {})[s.view] = s
+    fingers = sorted(f for f, d in by_finger.items() if "contact" in d and all(v in d for v in views))
+    if not fingers:
+        from ..errors import ConfigError
+        raise ConfigError(f"no finger with views {', '.join(views)} (capture 0) and a contact print")
+    refs, prints, errs, sim, cpu = {}, {"fused": {}, "oracle": {}, "exact": {}}, [], [], []
+    for f in fingers:
+        d = by_finger[f]
+        c = contact_print(d["contact"])
+        refs[f] = matching.extract(c.image, mask=c.mask)
+        truths = [load_truth(d[v].truth) for v in views]
+        t = time.process_time()
+        mv = _silent_fusion([d[v].image for v in views], geometry=synthetic_geometry(truths, views))
+        cpu.append(time.process_time() - t)
+        pe = position_error(mv, truths)
+        errs.append(pe.rms_mm)
+        sim.append(pe.rms_similarity_mm)
+        prints["fused"][f] = matching.extract(mv.print.image, mask=mv.print.mask)
+        front = d[views[0]]
+        if oracle:
+            o = OracleSource(true_ppi=True)(front, ["ellipsoidal"])["ellipsoidal"]
+            prints["oracle"][f] = matching.extract(o.image, mask=o.mask)
+        x = TruthUvSource()(front, ["exact"])["exact"]
+        prints["exact"][f] = matching.extract(x.image, mask=x.mask)
+    return SyntheticFusion(len(fingers), float(np.median(errs)), float(np.median(sim)), errs,
+                           {k: match_figure(t, refs) for k, t in prints.items() if t},
+                           float(np.median(cpu)))

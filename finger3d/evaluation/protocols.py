@@ -277,6 +277,7 @@ def ds1_pairs(samples: Sequence[Sample], views: Sequence[str] = ("0", "1", "2"),
 # ----------------------------------------------------------------------------- generating sets
 UNSW_SEED = 20261
 CL2C_SEED = 20262
+FUSION_SEED = 2121   # the three-view set of docs/fusion.md
 
 
 @dataclass(frozen=True)
@@ -292,6 +293,7 @@ class SynthLayout:
 
 UNSW_LAYOUT = SynthLayout("unsw", POSES, captures=2, contact=1, seed=UNSW_SEED)
 CL2C_LAYOUT = SynthLayout("cl2c", ("front",), captures=6, contact=6, seed=CL2C_SEED)
+FUSION_LAYOUT = SynthLayout("fusion", POSES, captures=1, contact=1, seed=FUSION_SEED)
 
 
 def _make_finger(index: int, out: str, layout: SynthLayout, config) -> tuple[list[dict], float]:

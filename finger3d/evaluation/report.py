@@ -236,7 +236,8 @@ class ReportConfig:
     scheduler: str | None = None
     data_dir: Path | None = None     # where the synthetic sets live (default OUT/data)
     sources: tuple[str, ...] = ("pipeline", "truth-uv")   # full adds "oracle" (true shape)
-    skip: tuple[str, ...] = ()       # any of fvc, unsw, unwarp, cl2c, ds1, recon, gallery
+    n_fusion: int = 12               # fingers of the synthetic three-view set (0: ds1 only)
+    skip: tuple[str, ...] = ()       # any of fvc, unsw, unwarp, cl2c, ds1, fusion, recon, gallery
     recon_limit: int = 24            # captures for the reconstruction table
     increase_pairs: int = 400        # genuine pairs for the increase histograms
     weights: Path | None = None      # network weights of the pipeline source (None: shipped)
@@ -783,6 +784,53 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
             else:
                 s.add(f"Not run: the pipeline is unavailable here ({why}). The ds1 photos have no "
                       f"ground truth, so there is no oracle row.", "")
+            sections.append(s)
+            flush(False)
+
+        # ------------------------------------------------------------------ three-view fusion
+        if "fusion" not in cfg.skip:
+            from . import fusion as FU
+
+            s = _Section("Three-view fusion: one rolled print from all views (`finger3d.reconstruct_views`)")
+            t0 = clock.start()
+            numbers["fusion"] = {}
+            s.add("Each ds1 finger's three photos of capture 1 fused into one 500 ppi print through the "
+                  "bundled ds1 rig, against the device print of capture 2 of every finger (NBIS); beside "
+                  "it each view's own print in the fused geometry and the device's own print of capture "
+                  "1. ds1 holds photos of one capture only, so there is no fused-against-fused row. "
+                  "The side-camera angle (52 deg) and the weight power (30) were picked on these fingers "
+                  "(`python tools/fusion_loso.py` gives leave-one-subject-out). Alone: "
+                  "`python tools/fusion_eval.py --ds1 DIR --no-singles`.", "")
+            for size, root in ds1_sets(cfg.ds1_full):
+                fres = FU.ds1_fusion(root)
+                numbers["fusion"][f"ds1 {size}"] = fres.to_dict()
+                s.add(f"### ds1 {size} (`{root}`; {len(fres.fingers)} fingers, "
+                      f"{fres.cpu_s_per_capture:.2f} CPU s per capture)", "", fres.markdown(), "")
+                best_view = max(v.median_genuine for v in fres.views.values())
+                checks.append(Check(f"ds1 {size}: fused median genuine >= 150, EER 0%, >= 40% above the "
+                                    f"best view", "fusion", f"{fres.fused.median_genuine:.1f}, "
+                                    f"{fres.fused.eer_percent:.2f}%, best view {best_view:.1f}",
+                                    fres.fused.median_genuine >= max(150.0, 1.4 * best_view)
+                                    and fres.fused.eer_percent == 0.0 if fres.fused.eer_percent is not None
+                                    else None))
+            if cfg.n_fusion > 0:
+                folder = data / "fusion"
+                smp = P.make_synthetic_set(folder, P.FUSION_LAYOUT, cfg.n_fusion, runner,
+                                           synth_config=cfg.synth_config)
+                sres = FU.synthetic_fusion(smp)
+                numbers["fusion"]["synthetic"] = {"folder": str(folder), **sres.to_dict()}
+                s.add(f"### Synthetic three-view set (`{folder}`, seed {P.FUSION_SEED}; the cameras' "
+                      "true angles, ppi and distance; pitch 0). Alone: "
+                      f"`python tools/fusion_eval.py --no-ds1 --synthetic {folder}`", "", sres.markdown(), "")
+                checks.append(Check("synthetic three-view: fused position error <= 0.10 mm RMS", "fusion",
+                                    f"{sres.position_error_mm:.3f} mm", sres.position_error_mm <= 0.10))
+                if "oracle" in sres.cl_c:
+                    fe, oe = sres.cl_c["fused"].eer_percent, sres.cl_c["oracle"].eer_percent
+                    measured = "no impostor pairs" if fe is None else f"{fe:.2f}% vs {oe:.2f}%"
+                    checks.append(Check("synthetic three-view: CL-C EER of the fused print <= the oracle's "
+                                        "single-view unwarp", "fusion", measured,
+                                        None if fe is None or oe is None else fe <= oe))
+            clock.stop("three-view fusion", t0)
             sections.append(s)
             flush(False)
 
