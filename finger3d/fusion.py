@@ -89,6 +89,9 @@ class FusionConfig:
     check_fingers: bool = True        # refuse views without ridges (finger3d.quality)
     align_views: bool = True          # fine shift of the side views on the front in the overlap
     max_shift_mm: float = 0.6
+    coarse_align: bool = True         # first an affine shift field from block phase correlation
+    coarse_min_response: float = 0.25  # phase-correlation peak of a block that counts
+    coarse_max_shift_mm: float = 1.5
     # magnitude of the side cameras' angles (signs from the rig); None = the rig's own. The ds1
     # rig gives the nominal 45 deg (silhouettes do not fix the magnitude); the side views'
     # ridges line up with the front's at 52 (genuine score vs the device print, docs/fusion.md)
@@ -369,6 +372,59 @@ def _view_surface_uv(finger, reg, geo: ViewGeometry, pitch: float = 0.0, iterati
     return np.where(ok, u, np.nan), np.where(ok, v, np.nan)
 
 
+def _block_shifts(ref: np.ndarray, mov: np.ndarray, region: np.ndarray, block_px: int = 64
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase correlation of ``mov`` against ``ref`` in half-overlapping square blocks that lie
+    at least 80% inside ``region``: (block centres (N, 2) x, y px; shifts (N, 2) px with
+    mov(p + shift) ~ ref(p); responses (N,))."""
+    h, w = ref.shape
+    cover = cv2.blur(region.astype(np.float32), (block_px, block_px))
+    half = block_px // 2
+    cy, cx = np.mgrid[half:h - half + 1:half, half:w - half + 1:half]
+    keep = cover[cy, cx] >= 0.8
+    window = cv2.createHanningWindow((block_px, block_px), cv2.CV_32F)
+    centres, shifts, responses = [], [], []
+    for y, x in zip(cy[keep], cx[keep]):   # a few dozen blocks
+        a = np.ascontiguousarray(ref[y - half:y + half, x - half:x + half], np.float32)
+        b = np.ascontiguousarray(mov[y - half:y + half, x - half:x + half], np.float32)
+        (dx, dy), r = cv2.phaseCorrelate(a, b, window)
+        centres.append((x, y))
+        shifts.append((dx, dy))
+        responses.append(r)
+    return (np.array(centres, np.float64).reshape(-1, 2), np.array(shifts, np.float64).reshape(-1, 2),
+            np.array(responses, np.float64))
+
+
+def _coarse_field(ref: np.ndarray, mov: np.ndarray, region: np.ndarray, config: FusionConfig
+                  ) -> np.ndarray | None:
+    """An affine displacement field (2, Hp, Wp) print px with mov(p + f(p)) ~ ref(p), fitted to
+    the block shifts of :func:`_block_shifts` whose peak response is at least
+    ``config.coarse_min_response``: refitted three times on the blocks within 3 px of the fit.
+    None unless at least 3 blocks, and half of the reliable ones, agree with it (a constant
+    shift below 6 agreeing blocks)."""
+    centres, shifts, resp = _block_shifts(ref, mov, region)
+    lim = config.coarse_max_shift_mm / PRINT_PIXEL_MM
+    reliable = (resp >= config.coarse_min_response) & (np.hypot(shifts[:, 0], shifts[:, 1]) <= lim)
+    if reliable.sum() < 3:
+        return None
+    h, w = ref.shape
+    scale = float(max(h, w))
+    design = np.column_stack([np.ones(len(centres)), centres / scale])
+    use = reliable
+    for _ in range(3):
+        cols = design if use.sum() >= 6 else design[:, :1]
+        coef, *_ = np.linalg.lstsq(cols[use], shifts[use], rcond=None)
+        agree = reliable & (np.hypot(*(shifts - cols @ coef).T) <= 3.0)
+        if agree.sum() < 3:
+            return None
+        use = agree
+    if use.sum() < 0.5 * reliable.sum():
+        return None
+    gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
+    terms = [np.ones_like(gx), gx / scale, gy / scale][:len(coef)]
+    return np.stack([sum(c * t for c, t in zip(coef[:, d], terms)) for d in (0, 1)]).astype(np.float32)
+
+
 def _flow_onto(ref: np.ndarray, mov: np.ndarray, overlap: np.ndarray, config: FusionConfig
                ) -> np.ndarray | None:
     """Smooth displacement field (2, Hp, Wp) print px with mov(p + f(p)) ~ ref(p): DIS optical
@@ -529,9 +585,17 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
         # fine, non-rigid alignment of each side view onto the front where both weigh in
         gy, gx = np.mgrid[0:hp, 0:wp].astype(np.float32)
         for k in range(1, len(regs)):
-            flow = _flow_onto(textures[0], textures[k], np.minimum(W[0], W[k]), config)
-            if flow is None:
+            coarse = None
+            if config.coarse_align:
+                both = np.minimum(W[0], W[k]) ** (1.0 / max(config.weight_power, 1.0)) > 0.5
+                coarse = _coarse_field(textures[0], textures[k], both, config)
+            mov = textures[k] if coarse is None else cv2.remap(
+                np.ascontiguousarray(textures[k], np.float32), gx + coarse[0], gy + coarse[1],
+                cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+            flow = _flow_onto(textures[0], mov, np.minimum(W[0], W[k]), config)
+            if flow is None and coarse is None:
                 continue
+            flow = coarse if flow is None else (flow if coarse is None else flow + coarse)
             flows[k] = flow
             fx, fy = gx + flow[0], gy + flow[1]
             rm = lambda im, b=0.0: cv2.remap(np.ascontiguousarray(im, np.float32), fx, fy,

@@ -62,6 +62,47 @@ def test_fit_motion_recovers_a_rotation():
     assert np.allclose(r2, r, atol=1e-9) and np.allclose(t, [3.0, -1.0])
 
 
+def _band_texture(h: int, w: int, seed: int = 0) -> np.ndarray:
+    """Noise band-passed to the ridge band (periods ~6-15 px, 0.3-0.75 mm at 500 ppi)."""
+    import cv2
+
+    noise = np.random.default_rng(seed).normal(size=(h, w)).astype(np.float32)
+    band = cv2.GaussianBlur(noise, (0, 0), 1.5) - cv2.GaussianBlur(noise, (0, 0), 3.0)
+    return (band / band.std()).astype(np.float32)
+
+
+def test_coarse_alignment_recovers_an_affine_shift_beyond_a_ridge_period():
+    """The block phase correlation + affine fit finds a displacement of 7-15 px (more than a
+    ridge period, where a local flow can lock onto the neighbouring ridge) to within 0.5 px."""
+    import cv2
+
+    from finger3d.fusion import FusionConfig, _coarse_field
+
+    h, w = 320, 360
+    gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
+    true = np.stack([12.0 + 0.01 * gx, -7.0 + 0.01 * gy])       # mov(p + true(p)) = ref(p)
+    big = _band_texture(h + 80, w + 80)
+    ref = big[40:40 + h, 40:40 + w]
+    # mov(q) = ref(q - true): sample the larger texture at q - true(q) (true is nearly constant)
+    mov = cv2.remap(big, gx + 40 - true[0], gy + 40 - true[1], cv2.INTER_LINEAR)
+    field = _coarse_field(ref, mov, np.ones((h, w), bool), FusionConfig())
+    assert field is not None
+    inner = (slice(40, h - 40), slice(40, w - 40))
+    assert np.abs(field[0][inner] - true[0][inner]).max() < 0.5
+    assert np.abs(field[1][inner] - true[1][inner]).max() < 0.5
+    # a patchwork of 64 px tiles, each displaced its own way by 7-20 px: every block is
+    # reliable, but no affine field agrees with half of them, so there is none
+    tile = 64
+    shifts = [(dx, dy) for dx in (-14, -7, 7, 14) for dy in (-14, -7, 7, 14)]
+    order = np.random.default_rng(3).permutation(len(shifts))
+    patchwork = np.zeros_like(ref)
+    for k, (ty, tx) in enumerate((ty, tx) for ty in range(0, h, tile) for tx in range(0, w, tile)):
+        dx, dy = shifts[order[k % len(shifts)]]
+        part = big[ty + 40 - dy:ty + 40 - dy + tile, tx + 40 - dx:tx + 40 - dx + tile]
+        patchwork[ty:ty + tile, tx:tx + tile] = part[:h - ty, :w - tx]
+    assert _coarse_field(ref, patchwork, np.ones((h, w), bool), FusionConfig()) is None
+
+
 def test_fused_print_is_500_ppi_with_every_view_contributing(fused):
     mv, _ = fused
     assert mv.print.ppi == 500.0

@@ -279,9 +279,12 @@ class SyntheticFusion:
 
 
 def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right", "left"),
-                     oracle: bool = True) -> SyntheticFusion:
+                     oracle: bool = True, config=None) -> SyntheticFusion:
     """:class:`SyntheticFusion` of synthetic samples (``finger3d.evaluation.protocols.Sample``
-    with truth; capture 0 of ``views`` per finger, the front first, and one contact print)."""
+    with truth; capture 0 of ``views`` per finger, the front first, and one contact print),
+    fused with ``config`` (a :class:`finger3d.fusion.FusionConfig`; None: the default)."""
+    from ..fusion import FusionConfig
+
     import time
 
     from . import matching
@@ -304,7 +307,8 @@ def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right"
         refs[f] = matching.extract(c.image, mask=c.mask)
         truths = [load_truth(d[v].truth) for v in views]
         t = time.process_time()
-        mv = _silent_fusion([d[v].image for v in views], geometry=synthetic_geometry(truths, views))
+        mv = _silent_fusion([d[v].image for v in views], geometry=synthetic_geometry(truths, views),
+                            config=config or FusionConfig())
         cpu.append(time.process_time() - t)
         pe = position_error(mv, truths)
         errs.append(pe.rms_mm)
