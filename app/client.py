@@ -25,7 +25,7 @@ from finger3d.config import PipelineConfig
 from finger3d.errors import Finger3DError
 from finger3d.io import decode_image, read_image
 
-from . import adapter, compare_panels, downloads, heatmap_panels, panels
+from . import adapter, compare_panels, downloads, fused, heatmap_panels, panels
 from . import scale as scale_mod
 from .cache import ResultCache
 from .controls import Controls
@@ -90,6 +90,7 @@ class ClientApp:
         self.options = options
         self.session = Session(client.client_id, options.base_config)
         self.scene = SceneView(client)
+        self.scene_facts: dict = {}   # what the last scene update showed (SceneView.show)
         self._build_gui()
         if options.scale is not None:
             self.controls.show_scale(options.scale)
@@ -133,6 +134,10 @@ class ClientApp:
         with gui.add_folder("View"):
             self.colour = gui.add_dropdown("Mesh colour", COLOUR_MODES, initial_value="photo")
             self.show_truth = gui.add_checkbox("Show true surface", initial_value=False)
+            self.show_fused = gui.add_checkbox(
+                "Show fused 3-view mesh", initial_value=False,
+                hint="Beside the single-view mesh: the finger fused from all the capture's views, "
+                     "coloured by the view each part came from (real ds1 samples)")
             self.minutiae = gui.add_checkbox("Minutiae overlay", initial_value=False)
         with gui.add_folder("Downloads", expand_by_default=False):
             self.dl = {name: gui.add_button(label, icon=viser.Icon.DOWNLOAD)
@@ -149,6 +154,8 @@ class ClientApp:
         with panel.add_tab("Rotate", viser.Icon.ROTATE):
             self.rotate_prints = gui.add_html(panels.unwarps_html(None, ROTATE, False, columns=2))
             self.rotate_scores = gui.add_html("")
+        with panel.add_tab("Fused", viser.Icon.STACK_2):
+            self.fused = gui.add_html(fused.fused_html(None))
         with panel.add_tab("Compare", viser.Icon.ARROWS_DIFF):
             self.compare_method = gui.add_dropdown("Print", DISPLAY_ORDER, initial_value="ellipsoidal")
             self.compare_view = gui.add_dropdown("Show", compare_panels.VIEWS, initial_value="blend")
@@ -173,6 +180,7 @@ class ClientApp:
         self.reference_ppi.on_update(lambda _e: self._on_reference_ppi())
         self.colour.on_update(lambda _e: self._redraw_scene())
         self.show_truth.on_update(lambda _e: self._redraw_scene())
+        self.show_fused.on_update(lambda _e: self._redraw_scene())
         self.minutiae.on_update(lambda _e: self._redraw_prints())
         for handle in (self.compare_method, self.compare_view, self.blend):
             handle.on_update(lambda _e: self._redraw_compare())
@@ -351,6 +359,10 @@ class ClientApp:
                         self.controls.show_estimated_roll(adapter.roll_of(result.rec))
             elif stage == "heatmaps":
                 self.heatmaps.content = heatmap_panels.heatmaps_html(result)
+            elif stage == "fused":
+                self._update(self.fused, fused.fused_html(result))
+                if self.show_fused.value:
+                    self._redraw_scene()
             elif stage == "figures":
                 self._redraw_scores()
             elif stage.startswith("compare:"):
@@ -379,6 +391,7 @@ class ClientApp:
         self._redraw_scores()
         self._redraw_compare()
         self.heatmaps.content = heatmap_panels.heatmaps_html(result)
+        self._update(self.fused, fused.fused_html(result))
         self.errors.content = panels.errors_html(result, 2)
         self.timings.content = panels.timings_html(result)
         if stage == "cached":
@@ -414,7 +427,11 @@ class ClientApp:
         if result is None:
             return
         try:
-            self.scene.show(result, self.colour.value, self.show_truth.value)
+            fusion = result.fused.fusion if result.fused is not None else None
+            mesh = fusion.mv.mesh(colour="source", step=6) if (self.show_fused.value and fusion is not None
+                                                        and fusion.mv is not None) else None
+            self.scene_facts = self.scene.show(result, self.colour.value, self.show_truth.value,
+                                               fused_mesh=mesh)
         except Exception as exc:  # noqa: BLE001
             log.error("scene failed: %s", traceback.format_exc())
             self.set_status(f"3D view failed: {exc}", error=True)

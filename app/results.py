@@ -40,6 +40,7 @@ class Source:
     image: np.ndarray                   # float32 grey [0, 1], input frame
     truth: Any | None = None            # finger3d.synth GroundTruth (input frame) or None
     reference: ReferencePrint | None = None  # the sample's own contact / device print
+    fusion: Any | None = None           # app.fused.Fusion of the sample's views (made once)
 
 
 @dataclass
@@ -92,6 +93,7 @@ class Result:
     done: bool = False                  # every stage finished
     started: float = field(default_factory=time.perf_counter)  # when the change was asked for
     marks: dict[str, float] = field(default_factory=dict)  # seconds from ``started`` to each push
+    fused: Any | None = None            # app.fused.FusedScores (samples with all their views)
 
     def progress(self, methods: tuple[str, ...]) -> float:
         """Share of the prints of ``methods`` done (0-1), the maps counting as one."""
@@ -252,7 +254,8 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
                   cancelled: Callable[[], bool], compare_pool: Executor | None = None,
                   compare_methods: tuple[str, ...] | None = None) -> Result | None:
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
-    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"compare:<method>"``
+    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"fused"`` (a sample
+    with all its views: the fusion, then again with its scores), ``"compare:<method>"``
     (for ``compare_methods``, default all), ``"figures"`` (period spread, minutiae), ``"done"``.
 
     With a ``compare_pool`` (threads) the named prints of a
@@ -280,8 +283,20 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     result.heatmaps = adapter.heatmaps(rec, tuple(m for m, c in result.unwarps.items()
                                                   if c.image is not None))
     emit(result, "heatmaps")
+    fusing = None
+    if result.source.sample.views:   # the capture's views fused (once per photo) while comparing
+        from . import fused as fusing
+        if cancelled():
+            return None
+        result.fused = fusing.FusedScores(fusing.fusion_of(result.source))
+        emit(result, "fused")
     if not comparisons.wait():
         return None
+    if fusing is not None and result.reference is not None:
+        if cancelled():
+            return None
+        result.fused = fusing.score(result.fused.fusion, result.reference, comparisons.polarity)
+        emit(result, "fused")
     for card in result.unwarps.values():  # after the scores: the overlay and the downloads' figures
         if cancelled():
             return None

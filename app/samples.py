@@ -22,6 +22,8 @@ class Sample:
     truth: Path | None = None
     reference: Path | None = None
     kind: str = "synthetic"  # "synthetic" | "real" | "file"
+    views: tuple[Path, ...] = ()  # the capture's photos in its rig's view order (for the fusion)
+    rig: str | None = None        # the bundled rig those views were taken with
 
 
 def synthetic_samples(root: Path = ASSETS_DIR / "samples") -> list[Sample]:
@@ -44,13 +46,16 @@ def synthetic_samples(root: Path = ASSETS_DIR / "samples") -> list[Sample]:
 
 
 def real_samples(root: Path = ASSETS_DIR / "real" / "ds1", limit: int = 6) -> list[Sample]:
-    """Front views (``*_0.png``) of ds1 with the device print of the same finger as reference."""
+    """Front views (``*_0.png``) of ds1 with the device print of the same finger as reference,
+    and the capture's three views when all are bundled (the Fused tab)."""
     out = []
     for img in sorted((root / "raw").glob("*_*_*_0.png"))[:limit]:
-        subject, finger, _capture, _view = img.stem.split("_")
+        subject, finger, capture, _view = img.stem.split("_")
         ref = root / "sire" / f"SIRE-{subject}_{finger}_2.png"
+        views = tuple(img.with_name(f"{subject}_{finger}_{capture}_{v}.png") for v in range(3))
         out.append(Sample(f"real ds1 {subject}_{finger} front", img, None,
-                          ref if ref.is_file() else None, "real"))
+                          ref if ref.is_file() else None, "real",
+                          views if all(v.is_file() for v in views) else (), "ds1"))
     return out
 
 

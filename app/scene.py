@@ -58,8 +58,10 @@ class SceneView:
         self.scene.set_up_direction("-y")
         self._framed_for: int | None = None
 
-    def show(self, result: Result, mode: str, show_truth: bool) -> dict:
-        """Replace the meshes; returns a few facts (vertex count, extent) for the status line."""
+    def show(self, result: Result, mode: str, show_truth: bool, fused_mesh=None) -> dict:
+        """Replace the meshes; returns a few facts (vertex count, extent) for the status line.
+        ``fused_mesh``: a three-view fused finger (trimesh, mm, coloured by source view) to show
+        left of the reconstruction (None: removed)."""
         mesh = _display_mesh(result, mode)
         verts = np.asarray(mesh.vertices)
         # robust extent: a few rim vertices of a poor reconstruction can lie far off
@@ -80,13 +82,27 @@ class SceneView:
         if not truth_shown:
             self._remove("/finger/truth")
             self._remove("/finger/truth_label")
+        view_lo, view_hi = lo, hi
+        if fused_mesh is not None:
+            fv = np.asarray(fused_mesh.vertices)
+            f_lo, f_hi = np.percentile(fv, 0.5, axis=0), np.percentile(fv, 99.5, axis=0)
+            # left of this one, its centre at the same height, its front at the same depth
+            shift = np.array([lo[0] - 4.0 - f_hi[0], centre[1] - (f_lo[1] + f_hi[1]) / 2, lo[2] - f_lo[2]])
+            self.scene.add_mesh_trimesh("/finger/fused", double_sided(fused_mesh), **NO_SHADOWS,
+                                        position=tuple(float(x) for x in shift))
+            self.scene.add_label("/finger/fused_label", "fused from all views (colour: view)",
+                                 position=(float(shift[0] + (f_lo[0] + f_hi[0]) / 2), float(lo[1] - 1.0), 0.0))
+            view_lo, view_hi = np.minimum(lo, f_lo + shift), np.maximum(hi, f_hi + shift)
+        else:
+            self._remove("/finger/fused")
+            self._remove("/finger/fused_label")
         self._decorate(lo, hi)
-        key = (id(result.source), getattr(result, "scale", None))
-        if self._framed_for != key:  # new photo or scale: frame the camera on it once
+        key = (id(result.source), getattr(result, "scale", None), fused_mesh is not None)
+        if self._framed_for != key:  # new photo, scale or fused mesh: frame the camera once
             self._framed_for = key
-            self.frame(lo, hi)
+            self.frame(view_lo, view_hi)
         return {"vertices": len(verts), "faces": len(mesh.faces), "extent_mm": (hi - lo).tolist(),
-                "truth_shown": truth_shown, "mesh": mesh}
+                "truth_shown": truth_shown, "fused_shown": fused_mesh is not None, "mesh": mesh}
 
     def frame(self, lo: np.ndarray, hi: np.ndarray, margin: float = 1.12) -> None:
         """Look at the box ``lo``-``hi`` (mm) from the camera side so that it fills the view:

@@ -98,6 +98,11 @@ class FusionConfig:
     side_angle_deg: float | None = 52.0
 
 
+#: RGB of each view (in ``FusedPrint.view_names`` order) where it is the main source
+SOURCE_PALETTE = np.array([[220, 60, 60], [60, 170, 60], [60, 90, 220], [200, 160, 40],
+                           [150, 60, 190]], np.uint8)
+
+
 @dataclass
 class ViewMaps:
     """One view's part in the fused print.
@@ -196,10 +201,8 @@ class MultiViewReconstruction:
         tri = np.concatenate([q[:, [0, 2, 1]], q[:, [0, 3, 2]]])   # normals face the cameras (-Z)
         tri = tri[(tri >= 0).all(1)]
         if colour == "source":
-            palette = np.array([[220, 60, 60], [60, 170, 60], [60, 90, 220], [200, 160, 40],
-                                [150, 60, 190]], np.uint8)
             src = self.print.source_view[::step, ::step][ok]
-            rgb = palette[np.clip(src, 0, len(palette) - 1)]
+            rgb = SOURCE_PALETTE[np.clip(src, 0, len(SOURCE_PALETTE) - 1)]
         elif colour == "texture":
             g = np.clip(self.print.image[::step, ::step][ok] * 255, 0, 255).astype(np.uint8)
             rgb = np.stack([g, g, g], 1)

@@ -512,3 +512,43 @@ def test_3d_view_is_not_blank(page, app_server):
     assert grey.var() > 50.0, f"3D view looks blank (variance {grey.var():.1f})"
     assert np.mean(np.abs(grey - np.median(grey)) > 20) > 0.02  # a few % of pixels are the mesh
     page.screenshot(path=str(ARTIFACTS / "app.png"))
+
+
+def test_fused_tab_shows_the_three_view_print_and_its_mesh(browser, app_server):
+    """A real ds1 capture: the Fused tab shows the fused print and each view's own print with
+    NBIS scores against the device print, and the 3D view can show the fused finger beside the
+    single-view one (coloured by view)."""
+    from app.samples import real_samples
+
+    page = _open(browser, app_server)
+    try:
+        client = list(app_server.clients.values())[-1]
+        sample = next(s for s in real_samples() if s.views)
+        old = client.session.result
+        client.load_sample(sample)
+        _wait_new_result(page, client.session, old)
+        page.get_by_role("tab", name="Fused").click()
+        cell = page.locator('[data-panel="unwarp-fused"][data-state="ready"]')
+        cell.wait_for(timeout=RUN_TIMEOUT_S * 1000)
+        t0 = time.time()
+        while "NBIS" not in cell.inner_text() and time.time() - t0 < RUN_TIMEOUT_S:
+            page.wait_for_timeout(250)
+        score = client.session.result.fused.outcome.score
+        assert f"NBIS {score}" in cell.inner_text() and score > 0
+        for view in ("front", "side1", "side2"):
+            assert "NBIS" in page.locator(f'[data-panel="unwarp-fused-{view}"]').inner_text()
+        _panel_shot(page, "unwarp-fused", ARTIFACTS / "app-fused.png")
+        _close_notifications(page)
+        before = _canvas_shot(page, ARTIFACTS / "app-3d-before-fused.png")
+        row = page.locator("div").filter(has=page.get_by_text("Show fused 3-view mesh", exact=True)) \
+            .filter(has=page.locator("input[type=checkbox]")).last
+        row.locator("input[type=checkbox]").first.click()
+        t0 = time.time()
+        while not client.scene_facts.get("fused_shown") and time.time() - t0 < RUN_TIMEOUT_S:
+            page.wait_for_timeout(250)
+        assert client.scene_facts.get("fused_shown")
+        page.wait_for_timeout(3000)   # software WebGL draws the new mesh
+        after = _canvas_shot(page, ARTIFACTS / "app-3d-fused.png")
+        assert _differ(before.mean(2), after.mean(2)) > 1.0
+    finally:
+        page.close()

@@ -373,3 +373,42 @@ def test_comparisons_go_unwarped_first_and_share_the_polarity(result, monkeypatc
     rank = results.compare_rank
     assert rank("cylindrical") < rank("ellipsoidal") < rank("raw") < rank("rotate")
     assert rank("ellipsoidal") < rank("nonparametric") < rank("rotate+unwarp")
+
+
+@pytest.mark.slow
+def test_a_real_capture_is_fused_and_scored_once_per_photo():
+    """A ds1 gallery sample brings its three views: the run emits "fused" twice (the fusion,
+    then its scores), the Fused tab shows the fused print and each view's own print with NBIS
+    scores against the device print, and a re-run on the same photo reuses the fusion."""
+    from app import fused
+    from app.client import load_source
+    from app.results import run_job
+    from app.samples import real_samples
+    from finger3d.config import PipelineConfig
+
+    sample = real_samples()[0]
+    assert len(sample.views) == 3 and sample.rig == "ds1"
+    source = load_source(sample)
+    steps: list[str] = []
+    res = run_job(source, PipelineConfig(), None, ("ellipsoidal",), lambda _r, s: steps.append(s),
+                  lambda: False, reference=source.reference)
+    assert steps.count("fused") == 2 and steps.index("fused") > steps.index("heatmaps")
+    scores = res.fused
+    card = scores.fusion.cards[fused.FUSED]
+    assert card.image.ndim == 2 and card.mask.any()
+    assert set(scores.fusion.cards) == {fused.FUSED, "front", "side1", "side2"}
+    assert scores.outcome.comparison is not None and scores.outcome.score > 0
+    assert set(scores.view_scores) == {"front", "side1", "side2"}
+    assert sum(scores.fusion.contributions.values()) == pytest.approx(1.0, abs=0.01)
+    page = fused.fused_html(res)
+    for name in ("unwarp-fused", "unwarp-fused-front", "unwarp-fused-side1", "unwarp-fused-side2"):
+        assert f'data-panel="{name}"' in page
+    assert f"NBIS {scores.outcome.score}" in page and 'data-state="ready"' in page
+    rgb = fused.tinted(scores.fusion)
+    assert rgb.shape == card.image.shape + (3,) and rgb.dtype == np.uint8
+    # the same photo again (a slider move): the fusion is the same object, not redone
+    again = run_job(source, res.config, res, ("ellipsoidal",), lambda *a: None, lambda: False,
+                    reference=source.reference)
+    assert again.fused.fusion is scores.fusion
+    # a sample without views says what the tab needs
+    assert "load a real ds1" in fused.fused_html(None)
