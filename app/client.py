@@ -155,7 +155,7 @@ class ClientApp:
             self.rotate_prints = gui.add_html(panels.unwarps_html(None, ROTATE, False, columns=2))
             self.rotate_scores = gui.add_html("")
         with panel.add_tab("Fused", viser.Icon.STACK_2):
-            self.fused = gui.add_html(fused.fused_html(None))
+            self.fused_panel = gui.add_html(fused.fused_html(None))
         with panel.add_tab("Compare", viser.Icon.ARROWS_DIFF):
             self.compare_method = gui.add_dropdown("Print", DISPLAY_ORDER, initial_value="ellipsoidal")
             self.compare_view = gui.add_dropdown("Show", compare_panels.VIEWS, initial_value="blend")
@@ -360,7 +360,7 @@ class ClientApp:
             elif stage == "heatmaps":
                 self.heatmaps.content = heatmap_panels.heatmaps_html(result)
             elif stage == "fused":
-                self._update(self.fused, fused.fused_html(result))
+                self._update(self.fused_panel, fused.fused_html(result))
                 if self.show_fused.value:
                     self._redraw_scene()
             elif stage == "figures":
@@ -391,7 +391,7 @@ class ClientApp:
         self._redraw_scores()
         self._redraw_compare()
         self.heatmaps.content = heatmap_panels.heatmaps_html(result)
-        self._update(self.fused, fused.fused_html(result))
+        self._update(self.fused_panel, fused.fused_html(result))
         self.errors.content = panels.errors_html(result, 2)
         self.timings.content = panels.timings_html(result)
         if stage == "cached":

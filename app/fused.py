@@ -9,7 +9,6 @@ print in the fused geometry against it (NBIS), so the tab shows what the fusion 
 from __future__ import annotations
 
 import html
-import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -22,8 +21,6 @@ from finger3d.fusion import SOURCE_PALETTE
 from . import adapter, imaging
 from .reference import ReferencePrint, compare
 from .results import UnwarpCard
-
-log = logging.getLogger(__name__)
 
 FUSED = "fused"
 
@@ -152,12 +149,17 @@ def fused_html(result, columns: int = 4) -> str:
                      _fused_score(scores, result))
         else:
             value = scores.view_scores.get(name)
-            lines = (f"{name} alone, fused geometry", "no reference print" if result.reference is None
-                     else "scoring…" if value is None and scores.outcome is None
-                     else f"NBIS {value}")
+            if result.reference is None:
+                state = "no reference print"
+            elif scores.outcome is None:
+                state = "scoring…"
+            else:
+                state = "not scored" if value is None else f"NBIS {value}"
+            lines = (f"{name} alone, fused geometry", state)
         cells.append(panels._cell(FUSED if name == FUSED else f"{FUSED}-{name}", result.run, "ready",
                                   img, lines))
-    legend = ", ".join(f"{n} rgb{tuple(int(x) for x in c)}" for n, c in zip(fusion.view_names, SOURCE_PALETTE))
+    legend = ", ".join(f"{n} rgb{tuple(int(x) for x in c)}"
+                       for n, c in zip(fusion.view_names, SOURCE_PALETTE))
     skipped = f" Left out: {fusion.skipped}." if fusion.skipped else ""
     return panels.grid(cells, columns) + panels.note(
         f"The fused print is tinted by its main source view ({legend}).{skipped}")

@@ -87,11 +87,13 @@ class SceneView:
             fv = np.asarray(fused_mesh.vertices)
             f_lo, f_hi = np.percentile(fv, 0.5, axis=0), np.percentile(fv, 99.5, axis=0)
             # left of this one, its centre at the same height, its front at the same depth
-            shift = np.array([lo[0] - 4.0 - f_hi[0], centre[1] - (f_lo[1] + f_hi[1]) / 2, lo[2] - f_lo[2]])
+            shift = np.array([lo[0] - 4.0 - f_hi[0], centre[1] - (f_lo[1] + f_hi[1]) / 2,
+                              lo[2] - f_lo[2]])
             self.scene.add_mesh_trimesh("/finger/fused", double_sided(fused_mesh), **NO_SHADOWS,
                                         position=tuple(float(x) for x in shift))
             self.scene.add_label("/finger/fused_label", "fused from all views (colour: view)",
-                                 position=(float(shift[0] + (f_lo[0] + f_hi[0]) / 2), float(lo[1] - 1.0), 0.0))
+                                 position=(float(shift[0] + (f_lo[0] + f_hi[0]) / 2),
+                                           float(lo[1] - 1.0), 0.0))
             view_lo, view_hi = np.minimum(lo, f_lo + shift), np.maximum(hi, f_hi + shift)
         else:
             self._remove("/finger/fused")

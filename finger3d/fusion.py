@@ -598,6 +598,8 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
             flow = _flow_onto(textures[0], mov, np.minimum(W[0], W[k]), config)
             if flow is None and coarse is None:
                 continue
+            # the fine flow was measured on the coarsely moved texture; the coarse field is affine
+            # and under 1.5 mm, so the sum stands for their composition
             flow = coarse if flow is None else (flow if coarse is None else flow + coarse)
             flows[k] = flow
             fx, fy = gx + flow[0], gy + flow[1]

@@ -283,10 +283,9 @@ def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right"
     """:class:`SyntheticFusion` of synthetic samples (``finger3d.evaluation.protocols.Sample``
     with truth; capture 0 of ``views`` per finger, the front first, and one contact print),
     fused with ``config`` (a :class:`finger3d.fusion.FusionConfig`; None: the default)."""
-    from ..fusion import FusionConfig
-
     import time
 
+    from ..fusion import FusionConfig
     from . import matching
     from .verification import OracleSource, TruthUvSource, contact_print, load_truth
 

@@ -807,12 +807,12 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                 s.add(f"### ds1 {size} (`{root}`; {len(fres.fingers)} fingers, "
                       f"{fres.cpu_s_per_capture:.2f} CPU s per capture)", "", fres.markdown(), "")
                 best_view = max(v.median_genuine for v in fres.views.values())
+                median, eer = fres.fused.median_genuine, fres.fused.eer_percent
+                met = None if eer is None else (median >= max(150.0, 1.4 * best_view) and eer == 0.0)
                 checks.append(Check(f"ds1 {size}: fused median genuine >= 150, EER 0%, >= 40% above the "
-                                    f"best view", "fusion", f"{fres.fused.median_genuine:.1f}, "
-                                    f"{fres.fused.eer_percent:.2f}%, best view {best_view:.1f}",
-                                    fres.fused.median_genuine >= max(150.0, 1.4 * best_view)
-                                    and fres.fused.eer_percent == 0.0 if fres.fused.eer_percent is not None
-                                    else None))
+                                    "best view", "fusion", f"{median:.1f}, "
+                                    f"{'no impostor pairs' if eer is None else f'{eer:.2f}%'}, "
+                                    f"best view {best_view:.1f}", met))
             if cfg.n_fusion > 0:
                 folder = data / "fusion"
                 smp = P.make_synthetic_set(folder, P.FUSION_LAYOUT, cfg.n_fusion, runner,
