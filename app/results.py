@@ -254,9 +254,9 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
                   cancelled: Callable[[], bool], compare_pool: Executor | None = None,
                   compare_methods: tuple[str, ...] | None = None) -> Result | None:
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
-    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"fused"`` (a sample
-    with all its views: the fusion, then again with its scores), ``"compare:<method>"``
-    (for ``compare_methods``, default all), ``"figures"`` (period spread, minutiae), ``"done"``.
+    ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"compare:<method>"``
+    (for ``compare_methods``, default all), ``"fused"`` (a sample with all its views: the
+    fusion, then again with its scores), ``"figures"`` (period spread, minutiae), ``"done"``.
 
     With a ``compare_pool`` (threads) the named prints of a
     group are compared with the reference as soon as the group is unwarped, while the other
@@ -283,20 +283,19 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     result.heatmaps = adapter.heatmaps(rec, tuple(m for m, c in result.unwarps.items()
                                                   if c.image is not None))
     emit(result, "heatmaps")
-    fusing = None
-    if result.source.sample.views:   # the capture's views fused (once per photo) while comparing
+    if not comparisons.wait():
+        return None
+    if result.source.sample.views:   # the capture's views fused (once per photo), after the scores
         from . import fused as fusing
         if cancelled():
             return None
         result.fused = fusing.FusedScores(fusing.fusion_of(result.source))
         emit(result, "fused")
-    if not comparisons.wait():
-        return None
-    if fusing is not None and result.reference is not None:
-        if cancelled():
-            return None
-        result.fused = fusing.score(result.fused.fusion, result.reference, comparisons.polarity)
-        emit(result, "fused")
+        if result.reference is not None:
+            if cancelled():
+                return None
+            result.fused = fusing.score(result.fused.fusion, result.reference, comparisons.polarity)
+            emit(result, "fused")
     for card in result.unwarps.values():  # after the scores: the overlay and the downloads' figures
         if cancelled():
             return None
