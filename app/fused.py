@@ -42,6 +42,7 @@ class Fusion:
     seconds: float = 0.0
     mv: Any = None
     error: str | None = None
+    scored: tuple | None = field(default=None, repr=False)  # (reference, FusedScores) last made
 
 
 _lock = threading.Lock()
@@ -93,7 +94,11 @@ class FusedScores:
 
 
 def score(fusion: Fusion, reference: ReferencePrint | None, polarity: str = "auto") -> FusedScores:
-    """Compare the fused print with ``reference`` and score each view's print (NBIS)."""
+    """Compare the fused print with ``reference`` and score each view's print (NBIS); the
+    fusion's last scores are reused when ``reference`` is the same (a slider move changes
+    neither)."""
+    if fusion.scored is not None and fusion.scored[0] is reference:
+        return fusion.scored[1]
     out = FusedScores(fusion)
     if reference is None or FUSED not in fusion.cards:
         return out
@@ -104,6 +109,7 @@ def score(fusion: Fusion, reference: ReferencePrint | None, polarity: str = "aut
         if name != FUSED:
             out.view_scores[name] = adapter.match_score(adapter.extract_template(c.image, c.mask),
                                                         ref_template)
+    fusion.scored = (reference, out)
     return out
 
 

@@ -406,9 +406,10 @@ def test_a_real_capture_is_fused_and_scored_once_per_photo():
     assert f"NBIS {scores.outcome.score}" in page and 'data-state="ready"' in page
     rgb = fused.tinted(scores.fusion)
     assert rgb.shape == card.image.shape + (3,) and rgb.dtype == np.uint8
-    # the same photo again (a slider move): the fusion is the same object, not redone
+    # the same photo and reference again (a slider move): neither the fusion nor its scores
+    # are redone
     again = run_job(source, res.config, res, ("ellipsoidal",), lambda *a: None, lambda: False,
                     reference=source.reference)
-    assert again.fused.fusion is scores.fusion
+    assert again.fused.fusion is scores.fusion and again.fused is scores   # nor its scores
     # a sample without views says what the tab needs
     assert "load a real ds1" in fused.fused_html(None)
