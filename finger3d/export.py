@@ -198,15 +198,20 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 
 
 def _npz_bytes(**arrays) -> bytes:
-    """An ``np.load``-able .npz of ``arrays``, deflated at level 1: 3-4x faster than
-    ``np.savez_compressed``'s level 6 on the float maps, for a file a few percent larger."""
+    """An ``np.load``-able .npz of ``arrays``: float arrays stored, the others deflated. The
+    float maps barely compress (3.1 MB deflated against 4.8 MB stored for a full-size ds1
+    photo) and deflating them took 0.1 s of the 1 s export; the mask shrinks 80x."""
     import zipfile
 
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+    with zipfile.ZipFile(buf, "w") as zf:
         for name, value in arrays.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+            value = np.asanyarray(value)
+            info = zipfile.ZipInfo(f"{name}.npy")
+            info.compress_type = (zipfile.ZIP_STORED if value.dtype.kind in "fc"
+                                  else zipfile.ZIP_DEFLATED)
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, value, allow_pickle=False)
     return buf.getvalue()
 
 

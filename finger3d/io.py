@@ -152,8 +152,11 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def encode_png(image: np.ndarray, dpi: float | None = None, text: dict[str, str] | None = None) -> bytes:
-    """Encode a uint8 / uint16 / float [0, 1] image as PNG bytes, with DPI and text metadata."""
+def encode_png(image: np.ndarray, dpi: float | None = None, text: dict[str, str] | None = None,
+               compress_level: int = 1) -> bytes:
+    """Encode a uint8 / uint16 / float [0, 1] image as PNG bytes, with DPI and text metadata.
+    ``compress_level``: zlib level; 1 encodes a print 2-3x faster than PIL's default 6, for a
+    file about 10-15% larger (the pixels are the same)."""
     from PIL import Image, PngImagePlugin
 
     arr = np.asarray(image)
@@ -164,7 +167,7 @@ def encode_png(image: np.ndarray, dpi: float | None = None, text: dict[str, str]
     for k, v in (text or {}).items():
         info.add_text(k, str(v))
     buf = _io.BytesIO()
-    kwargs = {"pnginfo": info}
+    kwargs = {"pnginfo": info, "compress_level": int(compress_level)}
     if dpi is not None:
         kwargs["dpi"] = (dpi, dpi)
     im.save(buf, format="PNG", **kwargs)
