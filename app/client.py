@@ -28,6 +28,7 @@ from finger3d.io import decode_image, read_image
 from . import adapter, compare_panels, downloads, fused, heatmap_panels, panels
 from . import scale as scale_mod
 from .cache import ResultCache
+from .capture import CaptureUpload
 from .controls import Controls
 from .reference import ReferencePrint
 from .scale import ScaleChoice
@@ -70,7 +71,7 @@ def load_source(sample: Sample, image: np.ndarray | None = None) -> Source:
     if sample.reference is not None:
         what = "device print" if sample.kind == "real" else "contact print"
         reference = ReferencePrint(f"{what} {sample.reference.name}", read_image(sample.reference))
-    return Source(sample, img, truth, reference)
+    return Source(sample, img, truth, reference, sample.views, sample.rig)
 
 
 class ClientApp:
@@ -116,6 +117,18 @@ class ClientApp:
             self.upload = gui.add_upload_button(
                 "Upload photo", icon=viser.Icon.UPLOAD, mime_type="image/*",
                 hint=f"PNG, JPEG, BMP or TIFF, up to {self.options.max_upload_bytes / 2**20:.0f} MB")
+            with gui.add_folder("Three-view capture", expand_by_default=False):
+                rig = scale_mod.DEFAULT_RIG
+                self.capture = CaptureUpload(rig, scale_mod.view_names(rig))
+                gui.add_html(f'<div style="font-size:12px">One photo per camera of rig '
+                             f'<b>{html.escape(rig)}</b>, at its scale; all of them are fused '
+                             f'(Fused tab).</div>')
+                self.capture_status = gui.add_html(self.capture.status_html())
+                self.view_uploads = {
+                    v: gui.add_upload_button(f"Upload {v}", icon=viser.Icon.UPLOAD, mime_type="image/*",
+                                             hint=f"The {v} camera's photo of the capture")
+                    for v in self.capture.view_names}
+                self.capture_clear = gui.add_button("Clear views", icon=viser.Icon.TRASH)
         with gui.add_folder("Reference print"):
             self.reference_pick = gui.add_dropdown(
                 "Reference", REFERENCE_CHOICES, initial_value=REFERENCE_CHOICES[0],
@@ -176,6 +189,10 @@ class ClientApp:
         self.upload.on_upload(lambda e: self.on_upload(e.target.value.name, e.target.value.content))
         self.reference_upload.on_upload(
             lambda e: self.on_reference_upload(e.target.value.name, e.target.value.content))
+        for view, button in self.view_uploads.items():
+            button.on_upload(lambda e, v=view: self.on_view_upload(v, e.target.value.name,
+                                                                   e.target.value.content))
+        self.capture_clear.on_click(lambda _e: self.clear_capture())
         self.reference_pick.on_update(lambda _e: self._on_param("reference"))
         self.reference_ppi.on_update(lambda _e: self._on_reference_ppi())
         self.colour.on_update(lambda _e: self._redraw_scene())
@@ -247,6 +264,45 @@ class ClientApp:
         if self.reference_pick.value == "sample's print":  # an upload brings no print of its own
             self._set_reference_pick("uploaded print" if self.uploaded_reference else "none")
         self.pool.submit(self._guard, lambda g: self._run(g, load_source(sample, image)), gen)
+
+    _capture_source: Source | None = None    # the source made from the capture's front
+
+    def on_view_upload(self, view: str, name: str, content: bytes) -> None:
+        """Keep one view of a three-view capture. The front is reconstructed at once (at the
+        rig's scale for it); when the last view arrives the run also fuses them all."""
+        image = self._decode_upload(name, content)
+        if image is None:
+            return
+        cap = self.capture
+        cap.put(view, Path(name).name, image)
+        self.capture_status.content = cap.status_html()
+        if cap.front not in cap.images:
+            self.set_status(f"{view}: {Path(name).name} kept; upload the {cap.front} view to start.")
+            return
+        source = self._capture_source
+        new_front = view == cap.front or source is None or self.session.source is not source
+        if not new_front and cap.missing():
+            self.set_status(f"{view}: {Path(name).name} kept; still needed for the fused print: "
+                            f"{', '.join(cap.missing())}.")
+            return
+        if new_front:
+            sample = Sample(cap.label(), Path(cap.files[cap.front]), kind="upload")
+            source = load_source(sample, cap.images[cap.front])
+            self.controls.show_scale(ScaleChoice("rig", cap.rig, cap.front))
+            if self.reference_pick.value == "sample's print":
+                self._set_reference_pick("uploaded print" if self.uploaded_reference else "none")
+        source.views, source.rig, source.fusion = cap.views(), cap.rig, None
+        self._capture_source = source
+        gen = self.session.next_generation()
+        self.set_status(f"Capture {cap.label()}: "
+                        + ("fusing every view…" if source.views else "reconstructing the front…"))
+        self.pool.submit(self._guard, self._run, gen, source, time.perf_counter())
+
+    def clear_capture(self) -> None:
+        """Forget the uploaded views (the page keeps showing the last run)."""
+        self.capture.clear()
+        self._capture_source = None
+        self.capture_status.content = self.capture.status_html()
 
     def on_reference_upload(self, name: str, content: bytes) -> None:
         """Take an uploaded contact print as the reference and compare every unwarp with it."""

@@ -1,6 +1,7 @@
 """The Fused tab: one rolled print from all the views of a gallery capture.
 
-A ds1 gallery sample brings its capture's three photos (``Sample.views``). They are fused once
+A ds1 gallery sample brings its capture's three photos (``Sample.views``); an analyst can also
+upload a capture's views one by one (``Source.views``, grey arrays). They are fused once
 per loaded photo by :func:`finger3d.reconstruct_views` (the fusion does not depend on the
 single-view parameters, so a slider move does not redo it). Each run then compares the fused
 print with the reference like the unwarps (NBIS score, residual), and scores each view's own
@@ -50,18 +51,18 @@ _lock = threading.Lock()
 
 def fusion_of(source) -> Fusion | None:
     """The fusion of ``source``'s capture (made on first call and kept on the source), or None
-    when its sample has no views."""
-    sample = source.sample
-    if not sample.views:
+    when it has no views."""
+    if not source.views:
         return None
     with _lock:
         if getattr(source, "fusion", None) is None:
-            source.fusion = fuse(sample.views, sample.rig or "ds1")
+            source.fusion = fuse(source.views, source.rig or "ds1")
         return source.fusion
 
 
 def fuse(views, rig: str) -> Fusion:
-    """:func:`finger3d.reconstruct_views` of the photos ``views`` (rig order); never raises."""
+    """:func:`finger3d.reconstruct_views` of the photos ``views`` (paths or grey arrays, rig
+    order); never raises."""
     import warnings
 
     from finger3d.errors import Finger3DError
@@ -71,7 +72,8 @@ def fuse(views, rig: str) -> Fusion:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")   # left-out views are listed in mv.skipped
-            mv = reconstruct_views([str(v) for v in views], rig=rig)
+            mv = reconstruct_views([v if isinstance(v, np.ndarray) else str(v) for v in views],
+                                   rig=rig)
     except Finger3DError as exc:
         return Fusion(seconds=time.perf_counter() - t0, error=str(exc))
     seconds = time.perf_counter() - t0
@@ -131,9 +133,10 @@ def fused_html(result, columns: int = 4) -> str:
     ``"unwarp-fused-<view>"`` (states as the unwarps' cells)."""
     from . import panels
 
-    if result is None or not result.source.sample.views:
+    if result is None or not result.source.views:
         return panels.note("The fusion needs all the views of one capture: load a real ds1 "
-                           "sample from the gallery.")
+                           "sample from the gallery, or upload each view under Load > "
+                           "Three-view capture.")
     scores: FusedScores | None = result.fused
     if scores is None:
         return panels.grid([panels._cell(FUSED, result.run, "busy",

@@ -40,7 +40,9 @@ class Source:
     image: np.ndarray                   # float32 grey [0, 1], input frame
     truth: Any | None = None            # finger3d.synth GroundTruth (input frame) or None
     reference: ReferencePrint | None = None  # the sample's own contact / device print
-    fusion: Any | None = None           # app.fused.Fusion of the sample's views (made once)
+    views: tuple = ()                   # the capture's photos (paths or grey arrays), rig order
+    rig: str | None = None              # the rig those views were taken with
+    fusion: Any | None = None           # app.fused.Fusion of the views (made once)
 
 
 @dataclass
@@ -255,7 +257,7 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
                   compare_methods: tuple[str, ...] | None = None) -> Result | None:
     """Every stage after the maps, each emitted when done: ``"busy:<method>"`` /
     ``"print:<method>"`` (in :data:`PRINT_STAGES` order), ``"heatmaps"``, ``"compare:<method>"``
-    (for ``compare_methods``, default all), ``"fused"`` (a sample with all its views: the
+    (for ``compare_methods``, default all), ``"fused"`` (a source with all its views: the
     fusion, then again with its scores), ``"figures"`` (period spread, minutiae), ``"done"``.
 
     With a ``compare_pool`` (threads) the named prints of a
@@ -285,7 +287,7 @@ def finish_stages(result: Result, methods: tuple[str, ...], emit: Emit,
     emit(result, "heatmaps")
     if not comparisons.wait():
         return None
-    if result.source.sample.views:   # the capture's views fused (once per photo), after the scores
+    if result.source.views:   # the capture's views fused (once per photo), after the scores
         from . import fused as fusing
         if cancelled():
             return None

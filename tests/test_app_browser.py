@@ -169,6 +169,11 @@ def _canvas_shot(page, path: Path) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
+def _file_input(page, button: str):
+    """The hidden file input of the upload button labelled ``button``."""
+    return page.locator(f"div:has(> button:has-text('{button}')) > input[type=file]")
+
+
 def _session_of(app_server, index: int = -1):
     return list(app_server.clients.values())[index].session
 
@@ -378,7 +383,7 @@ def test_reference_upload_gives_score_and_residual(page, app_server):
     assert contact is not None, "the first sample has a contact print"
     old_result = session.result
     t0 = time.perf_counter()
-    page.locator("input[type=file]").nth(1).set_input_files(str(contact))
+    _file_input(page, "Upload reference print").set_input_files(str(contact))
     _wait_new_result(page, session, old_result)
     _wait_done(page)
     elapsed = time.perf_counter() - t0
@@ -446,7 +451,7 @@ def test_upload_replaces_mesh(page, app_server):
     old_label, old_mesh = session.source.sample.label, session.result
     shot_before = _canvas_shot(page, ARTIFACTS / "app-3d-before-upload.png")
     new_photo = ROOT / "assets" / "real" / "ds1" / "raw" / "2_6_1_0.png"
-    page.locator("input[type=file]").first.set_input_files(str(new_photo))
+    _file_input(page, "Upload photo").set_input_files(str(new_photo))
     _wait_new_result(page, session, old_mesh)
     assert session.source.sample.label == new_photo.name != old_label
     assert session.result is not old_mesh
@@ -461,12 +466,12 @@ def test_invalid_upload_shows_error(page, app_server, tmp_path):
     before = _panel_pixels(page, "unwarp-ellipsoidal")
     bad = tmp_path / "notes.txt"
     bad.write_text("this is not a photo of a finger\n")
-    page.locator("input[type=file]").first.set_input_files(str(bad))
+    _file_input(page, "Upload photo").set_input_files(str(bad))
     page.locator('[data-role="error"]').wait_for(timeout=20000)
     assert "not a readable image" in _status(page) and "Nothing was changed" in _status(page)
     big = tmp_path / "huge.png"
     big.write_bytes(os.urandom(UPLOAD_LIMIT + 4096))
-    page.locator("input[type=file]").first.set_input_files(str(big))
+    _file_input(page, "Upload photo").set_input_files(str(big))
     page.wait_for_function("() => document.querySelector('[data-role=\"error\"]')"
                            " && document.querySelector('[data-role=\"error\"]').innerText.includes('limit')",
                            timeout=30000)
@@ -550,5 +555,55 @@ def test_fused_tab_shows_the_three_view_print_and_its_mesh(browser, app_server):
         page.wait_for_timeout(3000)   # software WebGL draws the new mesh
         after = _canvas_shot(page, ARTIFACTS / "app-3d-fused.png")
         assert _differ(before.mean(2), after.mean(2)) > 1.0
+    finally:
+        page.close()
+
+
+def test_three_uploaded_views_are_fused(browser, app_server):
+    """A capture not in the gallery uploaded one view at a time (Load > Three-view capture): a
+    side view alone waits for the front; the front is reconstructed at once at the rig's scale;
+    with the device print uploaded as reference and the last view in, the run fuses the three
+    (the front's single-view stages reused) and the Fused tab shows the fused print and each
+    view's print with NBIS scores."""
+    raw = ROOT / "assets" / "real" / "ds1" / "raw"
+    device = ROOT / "assets" / "real" / "ds1" / "sire" / "SIRE-2_8_2.png"
+    page = _open(browser, app_server)
+    try:
+        client = list(app_server.clients.values())[-1]
+        session = client.session
+        old = session.result
+        _file_input(page, "Upload side1").set_input_files(str(raw / "2_8_1_1.png"))
+        page.wait_for_function("() => (document.querySelector('[data-role=\"capture\"]') || {})"
+                               ".innerText?.includes('2_8_1_1.png')", timeout=30000)
+        assert "upload the front view" in _status(page) and session.result is old
+        _file_input(page, "Upload front").set_input_files(str(raw / "2_8_1_0.png"))
+        _wait_new_result(page, session, old)
+        _wait_done(page)
+        front_run = session.result
+        assert session.source.sample.label.startswith("2_8_1_0.png") and not session.source.views
+        scale = client.controls.scale()
+        assert (scale.mode, scale.rig, scale.view) == ("rig", "ds1", "front")
+        _file_input(page, "Upload reference print").set_input_files(str(device))
+        _wait_new_result(page, session, front_run)
+        _wait_done(page)
+        with_reference = session.result
+        _file_input(page, "Upload side2").set_input_files(str(raw / "2_8_1_2.png"))
+        _wait_new_result(page, session, with_reference)
+        page.get_by_role("tab", name="Fused").click()
+        cell = page.locator('[data-panel="unwarp-fused"][data-state="ready"]')
+        cell.wait_for(timeout=RUN_TIMEOUT_S * 1000)
+        t0 = time.time()
+        while "NBIS" not in cell.inner_text() and time.time() - t0 < RUN_TIMEOUT_S:
+            page.wait_for_timeout(250)
+        result = session.result
+        assert len(result.source.views) == 3 and result.source is with_reference.source
+        assert "network" in result.rec.reused            # the front was not reconstructed again
+        fusion = result.fused.fusion
+        assert fusion.error is None and set(fusion.cards) == {"fused", "front", "side1", "side2"}
+        score = result.fused.outcome.score
+        assert f"NBIS {score}" in cell.inner_text() and score > 0
+        for view in ("front", "side1", "side2"):
+            assert "NBIS" in page.locator(f'[data-panel="unwarp-fused-{view}"]').inner_text()
+        _panel_shot(page, "unwarp-fused", ARTIFACTS / "app-fused-uploads.png")
     finally:
         page.close()

@@ -413,3 +413,29 @@ def test_a_real_capture_is_fused_and_scored_once_per_photo():
     assert again.fused.fusion is scores.fusion and again.fused is scores   # nor its scores
     # a sample without views says what the tab needs
     assert "load a real ds1" in fused.fused_html(None)
+
+
+def test_capture_upload_collects_views_in_rig_order():
+    """Load > Three-view capture: the views come in any order, each replaceable; the capture
+    gives its photos only when every view is there, in the rig's order; the page lists what is
+    still needed; an unknown view is refused."""
+    from app.capture import CaptureUpload
+
+    cap = CaptureUpload("ds1", ("front", "side1", "side2"))
+    side2, front, side1 = (np.full((4, 4), v, np.float32) for v in (0.2, 0.5, 0.7))
+    cap.put("side2", "c_2.png", side2)
+    assert cap.missing() == ("front", "side1") and cap.views() == ()
+    assert "Upload the front first" in cap.status_html()
+    cap.put("front", "c_0.png", front)
+    assert "Still needed for the fused print: side1" in cap.status_html()
+    assert cap.label() == "c_0.png (ds1 capture)"
+    cap.put("side1", "old_1.png", front)
+    cap.put("side1", "c_1.png", side1)               # replaced
+    views = cap.views()
+    assert [float(v[0, 0]) for v in views] == pytest.approx([0.5, 0.7, 0.2])
+    page = cap.status_html()
+    assert all(n in page for n in ("c_0.png", "c_1.png", "c_2.png")) and "old_1" not in page
+    with pytest.raises(ValueError, match="no view 'side3'"):
+        cap.put("side3", "x.png", front)
+    cap.clear()
+    assert cap.missing() == ("front", "side1", "side2") and "not uploaded" in cap.status_html()
