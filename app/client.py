@@ -32,7 +32,7 @@ from .capture import CaptureUpload
 from .controls import Controls
 from .reference import ReferencePrint
 from .scale import ScaleChoice
-from .results import Result, Source, finish_stages, reconstruct_stage
+from .results import PRINT_STAGES, Result, Source, finish_stages, reconstruct_stage
 from .samples import Sample
 from .scene import COLOUR_MODES, SceneView
 from .state import Session
@@ -417,8 +417,6 @@ class ClientApp:
                 self.heatmaps.content = heatmap_panels.heatmaps_html(result)
             elif stage == "fused":
                 self._update(self.fused_panel, fused.fused_html(result))
-                if self.show_fused.value:
-                    self._redraw_scene()
             elif stage == "figures":
                 self._redraw_scores()
             elif stage.startswith("compare:"):
@@ -426,6 +424,8 @@ class ClientApp:
                 if method == self.compare_method.value:
                     self._redraw_compare()
             self.timings.content = panels.timings_html(result)
+            if stage == "done" or self._scene_due(result):
+                self._redraw_scene()
             label = result.source.sample.label
             if stage == "done":
                 self._redraw_scores()
@@ -443,7 +443,6 @@ class ClientApp:
         self.controls.show_estimated_yaw(adapter.yaw_of(result.rec))
         self.maps.content = panels.maps_html(result, 2)
         self._redraw_prints()
-        self._redraw_scene()
         self._redraw_scores()
         self._redraw_compare()
         self.heatmaps.content = heatmap_panels.heatmaps_html(result)
@@ -451,6 +450,7 @@ class ClientApp:
         self.errors.content = panels.errors_html(result, 2)
         self.timings.content = panels.timings_html(result)
         if stage == "cached":
+            self._redraw_scene()
             self.controls.show_estimated_roll(adapter.roll_of(result.rec))
             self.progress.animated = False
             self.progress.value = 100.0
@@ -459,8 +459,8 @@ class ClientApp:
         else:
             self.progress.animated = True
             self.progress.value = 100.0 * result.progress(self._methods())
-            self.set_status(f"{result.source.sample.label}: maps and mesh ready "
-                            f"({result.marks[stage]:.2f} s), prints follow…")
+            self.set_status(f"{result.source.sample.label}: maps ready "
+                            f"({result.marks[stage]:.2f} s), the mesh and prints follow…")
 
     def _guard(self, fn, *args) -> None:
         """Run ``fn`` and show any failure in the page (the previous state stays)."""
@@ -478,16 +478,34 @@ class ClientApp:
         self.set_status(message, error=True)
 
     # ------------------------------------------------------------------------------- drawing
+    _scene_shown: tuple = ()            # what the 3D view shows now (see _redraw_scene)
+
+    def _scene_due(self, result: Result) -> bool:
+        """The mesh goes to the page once the cheap prints are there, not with the maps: in a
+        browser without a GPU the frame after a mesh changes takes ~1 s, and the panels that
+        arrive with it wait for that frame (docs/app.md)."""
+        cheap = [m for m in PRINT_STAGES[0] if m in self._methods()]
+        return all(m in result.unwarps for m in cheap)
+
     def _redraw_scene(self) -> None:
+        """Show the run's mesh (and the fused one when ticked), unless the 3D view already shows
+        exactly that: a change of the unwarp parameters alone leaves the mesh as it is."""
         result = self.session.result
         if result is None:
             return
+        fusion = result.fused.fusion if result.fused is not None else None
+        with_fused = self.show_fused.value and fusion is not None and fusion.mv is not None
+        # the objects themselves (not their ids, which a new array may reuse), compared by identity
+        shown = (result.rec.depth, result.source, self.colour.value, self.show_truth.value,
+                 fusion if with_fused else None)
+        if len(self._scene_shown) == len(shown) and all(a is b or (isinstance(a, (str, bool)) and a == b)
+                                                        for a, b in zip(shown, self._scene_shown)):
+            return
         try:
-            fusion = result.fused.fusion if result.fused is not None else None
-            mesh = fusion.mv.mesh(colour="source", step=6) if (self.show_fused.value and fusion is not None
-                                                        and fusion.mv is not None) else None
+            mesh = fusion.mv.mesh(colour="source", step=6) if with_fused else None
             self.scene_facts = self.scene.show(result, self.colour.value, self.show_truth.value,
                                                fused_mesh=mesh)
+            self._scene_shown = shown
         except Exception as exc:  # noqa: BLE001
             log.error("scene failed: %s", traceback.format_exc())
             self.set_status(f"3D view failed: {exc}", error=True)

@@ -15,6 +15,13 @@ COLOUR_MODES = ("photo", "depth", "depth error")
 SCALE_BAR_MM = 10.0
 #: no shadow pass: in a software-rendered browser (no GPU) shadows cost most of each frame
 NO_SHADOWS = {"cast_shadow": False, "receive_shadow": False}
+#: viser's default lights and image-based lighting (an HDR environment map, shadow maps) are
+#: replaced by an ambient light and a light from the camera's side: in a software-rendered
+#: browser they cost ~1 s for every frame after a mesh changes, which held back every panel
+#: update behind it (a 10k-vertex mesh replaced: 1.3 -> 0.5 s to the next page update, see
+#: docs/app.md)
+AMBIENT_INTENSITY = 1.6
+CAMERA_LIGHT = {"intensity": 2.4, "position": (0.3, -0.4, -1.0)}   # towards the finger (+z)
 
 
 def _texture(result: Result, mode: str) -> np.ndarray:
@@ -56,6 +63,10 @@ class SceneView:
         self.client = client
         self.scene = client.scene
         self.scene.set_up_direction("-y")
+        self.scene.configure_default_lights(False, cast_shadow=False)
+        self.scene.configure_environment_map(None)
+        self.scene.add_light_ambient("/light/ambient", intensity=AMBIENT_INTENSITY)
+        self.scene.add_light_directional("/light/camera", **CAMERA_LIGHT)
         self._framed_for: int | None = None
 
     def show(self, result: Result, mode: str, show_truth: bool, fused_mesh=None) -> dict:

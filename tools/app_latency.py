@@ -131,7 +131,8 @@ def measure(sample_index: int, loads: int, moves: int, screenshot: Path | None) 
             # 2. upload the device print as the reference of the photo already loaded
             old = session.result.run
             t0 = time.perf_counter()
-            page.locator("input[type=file]").nth(1).set_input_files(str(session.source.sample.reference))
+            upload = page.locator("div:has(> button:has-text('Upload reference print')) > input[type=file]")
+            upload.set_input_files(str(session.source.sample.reference))
             _wait_js(page, FOUR_SCORED, old)
             t_four = time.perf_counter() - t0
             _wait_done(page)
