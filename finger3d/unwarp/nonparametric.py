@@ -40,48 +40,60 @@ def _pair_views(a: np.ndarray, dy: int, dx: int):
 
 
 class _Stress:
-    """Pairs of a masked grid with rest lengths r_ij (mm) from 3D points P (3, h, w)."""
+    """Pairs of a masked grid with rest lengths r_ij (mm) from 3D points P (3, h, w).
+
+    Float32 throughout (positions of a few tens of mm: ~1e-6 mm resolution), each pair's index
+    tuples, validity as 0 / 1 and rest length times validity made once, and the update written
+    into preallocated buffers: the relaxation is ~2x faster than in float64 with temporaries."""
 
     def __init__(self, points: np.ndarray, mask: np.ndarray, radius: int, max_slope: float | None = None):
         self.mask = mask
         self.pairs = []
-        count = np.zeros(mask.shape)
+        count = np.zeros(mask.shape, np.float32)
+        pts = np.asarray(points, np.float64)
         for dy, dx in _offsets(radius):
             mi, mj, si, sj = _pair_views(mask, dy, dx)
             valid = mi & mj
-            pi, pj, _, _ = _pair_views(points, dy, dx)
+            pi, pj, _, _ = _pair_views(pts, dy, dx)
             d2 = (pi[0] - pj[0]) ** 2 + (pi[1] - pj[1]) ** 2
             dz2 = (pi[2] - pj[2]) ** 2
             if max_slope is not None:   # same cap as the arc lengths: |dz| <= max_slope |dxy|
                 dz2 = np.minimum(dz2, max_slope ** 2 * d2)
             r = np.sqrt(d2 + dz2)
-            self.pairs.append((si, sj, valid, r))
-            count[si] += valid
-            count[sj] += valid
+            vf = valid.astype(np.float32)
+            self.pairs.append(((slice(None),) + si, (slice(None),) + sj, valid, r.astype(np.float32),
+                               vf, (r * vf).astype(np.float32)))
+            count[si] += vf
+            count[sj] += vf
         self.count = np.maximum(count, 1.0)
 
     def energy(self, p: np.ndarray) -> float:
         e = 0.0
-        for si, sj, valid, r in self.pairs:
-            d = np.sqrt(((p[(slice(None),) + si] - p[(slice(None),) + sj]) ** 2).sum(0))
+        p = np.asarray(p, np.float64)
+        for si, sj, valid, r, _vf, _rv in self.pairs:
+            d = np.sqrt(((p[si] - p[sj]) ** 2).sum(0))
             e += float((((d - r) ** 2)[valid]).sum())
         return e
 
     def step(self, p: np.ndarray, damping: float = 0.5) -> np.ndarray:
+        """One damped Jacobi stress-majorisation update of ``p`` (2, h, w) float32."""
+        p = np.asarray(p, np.float32)
         acc = np.zeros_like(p)
-        for si, sj, valid, r in self.pairs:
-            pi = p[(slice(None),) + si]
-            pj = p[(slice(None),) + sj]
+        for si, sj, _valid, _r, vf, rv in self.pairs:
+            pi, pj = p[si], p[sj]
             diff = pi - pj
-            d = np.sqrt((diff ** 2).sum(0))
-            scale = np.where(valid, r / np.maximum(d, 1e-12), 0.0)
-            vf = valid.astype(p.dtype)
+            d = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1])
+            np.maximum(d, np.float32(1e-12), out=d)
+            scale = np.divide(rv, d, out=d)        # r / d on valid pairs, 0 elsewhere
+            diff *= scale
             # contribution to i: p_j + s (p_i - p_j); to j: p_i - s (p_i - p_j)
-            acc[(slice(None),) + si] += vf * pj + scale * diff
-            acc[(slice(None),) + sj] += vf * pi - scale * diff
-        target = acc / self.count
-        new = np.where(self.mask, (1.0 - damping) * p + damping * target, p)
-        return new
+            acc[si] += vf * pj + diff
+            acc[sj] += vf * pi - diff
+        acc /= self.count
+        acc -= p
+        acc *= np.float32(damping)
+        acc += p                                   # (1 - damping) p + damping * target
+        return np.where(self.mask, acc, p)
 
 
 def _extend(d: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -108,7 +120,7 @@ def _upsample(d: np.ndarray, mask_c: np.ndarray, factor: int, shape: tuple[int, 
     gy = np.broadcast_to((np.arange(h, dtype=np.float32) / factor)[:, None], (h, w))
     gx, gy = np.ascontiguousarray(gx), np.ascontiguousarray(gy)
     return np.stack([cv2.remap(dc[k], gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                     for k in range(2)]).astype(np.float64)
+                     for k in range(2)])
 
 
 def _run(model: _Stress, p: np.ndarray, iterations: int, momentum: float) -> np.ndarray:
@@ -136,7 +148,7 @@ def relax(u_mm: np.ndarray, v_mm: np.ndarray, depth: np.ndarray, mask: np.ndarra
     returned (E_final = E_initial).
     """
     pts = surface_points(depth, mask)
-    p0 = np.stack([u_mm, v_mm]).astype(np.float64)
+    p0 = np.stack([u_mm, v_mm]).astype(np.float32)
     fine = _Stress(pts, mask, radius, max_slope)
     e0 = fine.energy(p0)
     disp = np.zeros_like(p0)
