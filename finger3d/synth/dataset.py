@@ -224,7 +224,9 @@ def write_finger(sample: FingerSample, out_dir: str | Path, compresslevel: int |
     for stem, cap, fields in sample_items(sample):
         dpi = cap.truth.meta.get("ppi_at_pad", cap.truth.meta.get("ppi", PRINT_PPI))
         write_bytes_atomic(out / f"{stem}.npz", truth_to_bytes(cap.truth, compresslevel))
-        write_bytes_atomic(out / f"{stem}.png", encode_png(cap.image, dpi=round(float(dpi))))
+        # zlib level 6: a set is written once and kept (the export's level 1 favours speed)
+        write_bytes_atomic(out / f"{stem}.png", encode_png(cap.image, dpi=round(float(dpi)),
+                                                           compress_level=6))
         rows.append({"image": f"{stem}.png", "truth": f"{stem}.npz", **fields})
     write_bytes_atomic(out / done_marker(sample.finger), json.dumps(rows).encode())
     return rows
