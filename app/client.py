@@ -291,7 +291,7 @@ class ClientApp:
             self.controls.show_scale(ScaleChoice("rig", cap.rig, cap.front))
             if self.reference_pick.value == "sample's print":
                 self._set_reference_pick("uploaded print" if self.uploaded_reference else "none")
-        source.views, source.rig, source.fusion = cap.views(), cap.rig, None
+        source.views, source.rig = cap.views(), cap.rig   # a new views tuple: fused again
         self._capture_source = source
         gen = self.session.next_generation()
         self.set_status(f"Capture {cap.label()}: "

@@ -43,6 +43,7 @@ class Fusion:
     seconds: float = 0.0
     mv: Any = None
     error: str | None = None
+    views: tuple = field(default=(), repr=False)   # the photos fused (Source.views when made)
     scored: tuple | None = field(default=None, repr=False)  # (reference, FusedScores) last made
 
 
@@ -50,13 +51,15 @@ _lock = threading.Lock()
 
 
 def fusion_of(source) -> Fusion | None:
-    """The fusion of ``source``'s capture (made on first call and kept on the source), or None
-    when it has no views."""
-    if not source.views:
-        return None
+    """The fusion of ``source``'s capture (made on first call and kept on the source, made again
+    when its views were replaced since), or None when it has no views."""
     with _lock:
-        if getattr(source, "fusion", None) is None:
-            source.fusion = fuse(source.views, source.rig or "ds1")
+        views = source.views
+        if not views:
+            return None
+        if getattr(source, "fusion", None) is None or source.fusion.views is not views:
+            source.fusion = fuse(views, source.rig or "ds1")
+            source.fusion.views = views
         return source.fusion
 
 

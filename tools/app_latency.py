@@ -6,7 +6,8 @@
 2. Upload the device print as the reference for the photo already loaded: seconds to every
    comparison.
 3. Slider moves (CLAHE clip, from an idle app): seconds from the key press to the first visible
-   panel of the new run and to all six prints; medians.
+   panel of the new run (its maps or print cells, busy or not), to its first finished print in
+   the Prints tab, and to all six prints; medians.
 4. The per-unwarp NBIS score and residual RMS / p90 against the device print, and whether the
    lowest RMS is the highest score.
 
@@ -58,6 +59,10 @@ def _wait_js(page, script: str, arg=None) -> None:
 
 NEW_RUN = ("old => [...document.querySelectorAll('[data-panel=maps], [data-panel^=unwarp-]')]"
            ".some(e => e.getAttribute('data-run') !== String(old))")
+FIRST_PRINT = ("old => ['raw', 'cylindrical', 'ellipsoidal', 'nonparametric'].some(m => {"
+               " const e = document.querySelector(`[data-panel='unwarp-${m}']`);"
+               " return e && e.getAttribute('data-run') !== String(old)"
+               " && e.getAttribute('data-state') === 'ready'; })")
 FOUR_READY = ("old => { const c = ['raw', 'cylindrical', 'ellipsoidal', 'nonparametric'].map(m =>"
               " document.querySelector(`[data-panel='unwarp-${m}']`)).filter(e => e);"
               " return c.length === 4 && c.every(e => e.getAttribute('data-run') !== String(old)"
@@ -140,7 +145,7 @@ def measure(sample_index: int, loads: int, moves: int, screenshot: Path | None) 
             # 3. slider moves from an idle app
             slider = page.locator("div").filter(has=page.get_by_text("CLAHE clip", exact=True)) \
                 .filter(has=page.locator("[role=slider]")).last.locator("[role=slider]").first
-            first, six = [], []
+            first, first_print, six = [], [], []
             for i in range(moves):
                 _wait_done(page)
                 old = session.result.run
@@ -149,11 +154,15 @@ def measure(sample_index: int, loads: int, moves: int, screenshot: Path | None) 
                 slider.press("ArrowRight" if i % 2 == 0 else "ArrowLeft")
                 _wait_js(page, NEW_RUN, old)
                 first.append(time.perf_counter() - t0)
+                _wait_js(page, FIRST_PRINT, old)
+                first_print.append(time.perf_counter() - t0)
                 _wait_js(page, FOUR_READY, old)  # non-parametric is the last print
                 six.append(time.perf_counter() - t0)
             _wait_done(page)
-            out["slider"] = {"first_update_s": first, "all_six_prints_s": six,
+            out["slider"] = {"first_update_s": first, "first_print_s": first_print,
+                             "all_six_prints_s": six,
                              "median_first_update_s": statistics.median(first),
+                             "median_first_print_s": statistics.median(first_print),
                              "median_all_six_prints_s": statistics.median(six)}
             out["server_marks_last_run_s"] = {k: round(v, 3) for k, v in session.result.marks.items()}
             browser.close()

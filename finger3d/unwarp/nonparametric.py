@@ -42,9 +42,10 @@ def _pair_views(a: np.ndarray, dy: int, dx: int):
 class _Stress:
     """Pairs of a masked grid with rest lengths r_ij (mm) from 3D points P (3, h, w).
 
-    Float32 throughout (positions of a few tens of mm: ~1e-6 mm resolution), each pair's index
-    tuples, validity as 0 / 1 and rest length times validity made once, and the update written
-    into preallocated buffers: the relaxation is ~2x faster than in float64 with temporaries."""
+    The relaxation runs in float32 (positions of a few tens of mm: ~1e-6 mm resolution; the
+    energy is summed in float64), with each pair's index tuples, validity as 0 / 1 and rest
+    length times validity made once and the update computed in place: ~2x faster than float64
+    with temporaries, the maps within 1e-3 print px of it (docs/results.md)."""
 
     def __init__(self, points: np.ndarray, mask: np.ndarray, radius: int, max_slope: float | None = None):
         self.mask = mask
