@@ -753,14 +753,6 @@ def _estimate_pitch(layout, regs, geos, prepared, config: FusionConfig,
     return float(best + np.clip(off, -1, 1) * step)
 
 
-def _shift_map(m: np.ndarray, dx: float, dy: float) -> np.ndarray:
-    """A print-frame map moved by (dx, dy) print px (the texture it samples moves with it)."""
-    a = np.nan_to_num(m, nan=-1e6).astype(np.float32)
-    out = cv2.warpAffine(a, np.float32([[1, 0, dx], [0, 1, dy]]), (m.shape[1], m.shape[0]),
-                         flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1e6)
-    return np.where(out > -1e5, out, np.nan)
-
-
 def _u_at(finger, theta_rad: float) -> np.ndarray:
     """|u| (mm) at +-theta_rad for every modelled row."""
     from .surface.rolled import ellipse_arc_table
