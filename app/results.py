@@ -42,7 +42,7 @@ class Source:
     reference: ReferencePrint | None = None  # the sample's own contact / device print
     views: tuple = ()                   # the capture's photos (paths or grey arrays), rig order
     rig: str | None = None              # the rig those views were taken with
-    fusion: Any | None = None           # app.fused.Fusion of the views (made once)
+    fusion: Any | None = None           # app.fused.Fusion of these views (app.fused.fusion_of)
 
 
 @dataclass
