@@ -325,6 +325,10 @@ def test_slider_move_pushes_results_progressively(page, app_server):
         runs = _runs_on_page(page)
         current = str(session.result.run)
         assert set(runs.values()) == {current}, runs  # no stale panel remains
+        # the new preprocessing gives a new surface, and the 3D view shows it
+        client = list(app_server.clients.values())[0]
+        assert client.scene_facts["vertices"] > 0
+        assert client._scene_shown[0] is session.result.rec.depth
     stats = {"first_update_s": first, "all_six_prints_s": all_six,
              "median_first_update_s": float(np.median(first)),
              "median_all_six_prints_s": float(np.median(all_six))}
@@ -333,10 +337,13 @@ def test_slider_move_pushes_results_progressively(page, app_server):
 
 
 def test_busy_mark_on_the_nonparametric_panel(page, app_server):
-    """While the non-parametric unwarp runs, its own panel carries the busy mark."""
+    """While the non-parametric unwarp runs, its own panel carries the busy mark. An unwarp
+    parameter leaves the surface as it is, so the 3D view is not sent the mesh again."""
     session = _session_of(app_server, 0)
+    client = list(app_server.clients.values())[0]
     _wait_done(page)
     old = session.result.run
+    shown_mesh = client.scene_facts.get("mesh")
     field = page.get_by_text("Non-param. iters", exact=True).locator("xpath=following::input[1]")
     field.fill("200")   # the default: slow enough to be seen
     field.press("Enter")
@@ -347,6 +354,8 @@ def test_busy_mark_on_the_nonparametric_panel(page, app_server):
     assert "computing" in page.locator('[data-panel="unwarp-nonparametric"]').inner_text()
     _wait_done(page)
     assert session.result.config.unwarp.nonparametric_iterations == 200
+    assert "integration" in session.result.rec.reused
+    assert client.scene_facts.get("mesh") is shown_mesh   # no new mesh was made or sent
 
 
 def _pick(page, label: str, option: str) -> None:
