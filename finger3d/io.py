@@ -22,6 +22,7 @@ MIN_IMAGE_SIDE = 64  # px: smaller images cannot hold a usable fingerprint
 DEFAULT_MAX_MEGAPIXELS = 50.0
 _UMASK = os.umask(0o022)  # read the process umask once (at import, before any threads)
 os.umask(_UMASK)
+_UINT8_TO_FLOAT = np.arange(256, dtype=np.float32) / np.float32(255.0)   # == astype / 255
 
 
 def as_float_image(image: np.ndarray, name: str | None = None) -> np.ndarray:
@@ -50,8 +51,12 @@ def as_float_image(image: np.ndarray, name: str | None = None) -> np.ndarray:
     else:
         raise ImageDecodeError(f"expected a 2D grey or HxWx3 colour image, got shape {arr.shape}", name)
     if np.issubdtype(src_dtype, np.bool_):
-        out = arr.astype(np.float32)
-    elif np.issubdtype(src_dtype, np.integer):
+        return arr.astype(np.float32)
+    if arr.dtype == np.uint8:                   # the common case: one table lookup (same values)
+        import cv2
+
+        return cv2.LUT(np.ascontiguousarray(arr), _UINT8_TO_FLOAT)
+    if np.issubdtype(src_dtype, np.integer):
         out = arr.astype(np.float32) / float(np.iinfo(src_dtype).max)
     elif np.issubdtype(src_dtype, np.floating):
         with np.errstate(over="ignore"):

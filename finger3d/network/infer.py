@@ -68,30 +68,38 @@ def ellipse_prior_slope(mask: np.ndarray, depth_ratio: float = 0.8,
 
     m = np.asarray(mask, bool)
     h, w = m.shape
+    out = np.zeros((2, h, w), np.float32)
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    if rows.size == 0:
+        return out
+    # the mask's bounding box only (0 outside it); x and the centres stay in the frame's columns
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     width, centre = (smooth_rows(x, smooth_rows_px) for x in row_extent(m, 1.0))
-    a = (0.5 * width).astype(np.float32)[:, None]
-    c = centre.astype(np.float32)[:, None]
-    x = np.arange(w, dtype=np.float32)[None, :]
+    box = m[r0:r1, c0:c1]
+    a = (0.5 * width[r0:r1]).astype(np.float32)[:, None]
+    c = centre[r0:r1].astype(np.float32)[:, None]
+    x = np.arange(c0, c1, dtype=np.float32)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         t_max = np.maximum(1.0 - 0.5 / a, 0.0)
         t = np.clip((x - c) / a, -t_max, t_max)
         root = np.sqrt(np.maximum(1.0 - t * t, np.float32(1e-6)))
         gx = np.float32(depth_ratio) * t / root
         z = np.float32(-depth_ratio) * a * root
-    both = m[1:] & m[:-1]
+    # gy: the mean of the backward and forward differences that stay inside the mask (z is
+    # finite on every mask row)
+    both = box[1:] & box[:-1]
     diff = np.where(both, z[1:] - z[:-1], np.float32(0.0))
-    ok = both & np.isfinite(diff)
-    num = np.zeros((h, w), np.float32)
-    cnt = np.zeros((h, w), np.float32)
-    num[1:] += np.where(ok, diff, 0.0)   # backward difference
-    cnt[1:] += ok
-    num[:-1] += np.where(ok, diff, 0.0)  # forward difference
-    cnt[:-1] += ok
+    num = np.zeros(box.shape, np.float32)
+    cnt = np.zeros(box.shape, np.float32)
+    num[1:] += diff
+    num[:-1] += diff
+    cnt[1:] += both
+    cnt[:-1] += both
     with np.errstate(invalid="ignore", divide="ignore"):
         gy = num / cnt
-    out = np.stack([gx, gy])
-    out[~np.isfinite(out)] = 0.0
-    return np.where(m[None], out, np.float32(0.0)).astype(np.float32)
+    np.copyto(out[0, r0:r1, c0:c1], gx, where=box)
+    np.copyto(out[1, r0:r1, c0:c1], gy, where=box & (cnt > 0))
+    return out
 
 
 def cells_to_pixels(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
