@@ -221,3 +221,44 @@ def test_bench_compares_the_runtimes_without_the_shared_data(monkeypatch, tmp_pa
     assert rows[0]["used"] == {"torch": "torch", "onnxruntime": "onnxruntime"}
     assert rows[0]["max_gradient_diff_mm_per_px"] <= GRADIENT_TOL_MM_PER_PX
     assert "torch vs onnxruntime" in capsys.readouterr().out
+
+
+def test_orientation_vector_of_logits_is_eq1_of_their_softmax():
+    """The inference graph's vector, straight from the logits, equals eq. 1 of the softmax
+    (large logits included: the maximum is taken out before the exponential)."""
+    from finger3d.network.model import orientation_vector, orientation_vector_of_logits
+
+    gen = torch.Generator().manual_seed(3)
+    logits = torch.randn(2, 180, 5, 7, generator=gen) * 8.0
+    logits[0, :, 0, 0] += 500.0
+    want = orientation_vector(torch.softmax(logits, dim=1))
+    got = orientation_vector_of_logits(logits)
+    assert torch.isfinite(got).all()
+    assert torch.allclose(got, want, atol=1e-7, rtol=1e-5)
+
+
+@pytest.mark.parametrize("variant, prior", [("ours", False), ("parallel", False), ("plain", False),
+                                            ("ours", True)])
+def test_exported_graph_widens_to_whole_channel_blocks_and_computes_the_same(variant, prior):
+    """``blocked_widths`` makes every channel count a multiple of 8 (ONNX Runtime's blocked
+    kernels) and the exported graph's cells equal the torch module's forward."""
+    from finger3d.network.model import orientation_vector
+
+    torch.manual_seed(0)
+    model = GradNet(ModelSpec(variant=variant, widths=(4, 12, 8), head=12, prior=prior)).eval()
+    for p in model.parameters():          # non-zero heads, so the check is not trivial
+        p.data.normal_(0.0, 0.3)
+    wide = onnx_runtime.blocked_widths(model)
+    assert all(c % onnx_runtime.CHANNEL_BLOCK == 0 for c in wide.spec.widths + (wide.spec.head,))
+    x = np.random.default_rng(1).normal(size=(model.in_channels, 40, 32)).astype(np.float32)
+    x[1] = np.where(np.arange(32)[None, :] < 24, 1.0, -1.0)
+    got = onnx_runtime.OnnxNetwork(model, threads=1)(x)
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)[None])
+    np.testing.assert_allclose(got["slope"], ref["slope"][0].numpy(), atol=1e-5)
+    assert np.array_equal(got["mask8"], ref["mask"][0, 0].numpy() > 0.5)
+    assert np.abs(ref["slope"][0].numpy()).max() > 1e-2
+    if variant != "plain":
+        vec = orientation_vector(ref["orientation"])[0].numpy()
+        np.testing.assert_allclose(got["vector"], vec, atol=1e-6)
+        np.testing.assert_allclose(got["period"], ref["period"][0, 0].numpy(), atol=1e-4)

@@ -24,6 +24,7 @@ features), ``"plain"`` (the gradient block only; orientation and period outputs 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -111,26 +112,44 @@ class GradNet(nn.Module):
     def in_channels(self) -> int:
         return 4 if self.spec.prior else 2
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``x`` (B, 2 or 4, H, W) -> dict of 1/8-resolution outputs (see module docstring)."""
+    def _trunk(self, x: torch.Tensor):
+        """(mask8, orientation-block features, period-block features, gated slope) of ``x``;
+        the two feature maps are None for the "plain" variant."""
         mask8 = (nn.functional.avg_pool2d((x[:, 1:2] > 0).float(), STRIDE) > 0.5).float()
         f = self.features(x[:, :2])
-        out: dict[str, torch.Tensor] = {"mask": mask8}
+        fo = fp = None
         if self.spec.variant == "plain":
             g_in = f
         else:
             fo = self.ori_block(f)
             fp = self.per_block(f)
-            out["orientation"] = torch.softmax(self.ori_out(fo), dim=1) * mask8
-            out["period"] = self.per_out(fp) * mask8
             g_in = torch.cat([fo, fp], 1) if self.spec.variant == "ours" else f
         if self.spec.prior:
             prior8 = nn.functional.avg_pool2d(x[:, 2:4], STRIDE)
             slope = self.grad_out(self.grad_block(torch.cat([g_in, prior8], 1))) + self.prior_skip(prior8)
         else:
             slope = self.grad_out(self.grad_block(g_in))
-        out["slope"] = slope * mask8
+        return mask8, fo, fp, slope * mask8
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``x`` (B, 2 or 4, H, W) -> dict of 1/8-resolution outputs (see module docstring)."""
+        mask8, fo, fp, slope = self._trunk(x)
+        out: dict[str, torch.Tensor] = {"mask": mask8, "slope": slope}
+        if fo is not None:
+            out["orientation"] = torch.softmax(self.ori_out(fo), dim=1) * mask8
+            out["period"] = self.per_out(fp) * mask8
         return out
+
+    def cells(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """What inference reads, at 1/8: (mask8, slope) and, unless "plain", the eq.-1
+        orientation vector and the period. The vector comes straight from the logits
+        (:func:`orientation_vector_of_logits`: ``orientation_vector(forward(x)["orientation"])``
+        to float rounding), without the 180-channel softmax."""
+        mask8, fo, fp, slope = self._trunk(x)
+        if fo is None:
+            return mask8, slope
+        vector = orientation_vector_of_logits(self.ori_out(fo)) * mask8
+        return mask8, slope, vector, self.per_out(fp) * mask8
 
 
 def orientation_vector(prob: torch.Tensor) -> torch.Tensor:
@@ -143,6 +162,19 @@ def orientation_vector(prob: torch.Tensor) -> torch.Tensor:
     dcos = torch.einsum("bnhw,n->bhw", prob, torch.cos(ang)) / n
     dsin = torch.einsum("bnhw,n->bhw", prob, torch.sin(ang)) / n
     return torch.stack([dcos, dsin], 1)
+
+
+def orientation_vector_of_logits(logits: torch.Tensor) -> torch.Tensor:
+    """``orientation_vector(softmax(logits, dim=1))`` without the softmax: e = exp(logits - their
+    maximum) goes through one 1x1 convolution giving sum e cos, sum e sin and sum e, and the
+    vector is the first two over the third (divided by N as in eq. 1). (B, N, h, w) -> (B, 2, h, w).
+    """
+    n = logits.shape[1]
+    ang = torch.arange(n, dtype=logits.dtype, device=logits.device) * (2.0 * math.pi / n)
+    weight = torch.stack([torch.cos(ang) / n, torch.sin(ang) / n, torch.ones_like(ang)])
+    e = torch.exp(logits - logits.amax(1, keepdim=True))
+    sums = nn.functional.conv2d(e, weight[:, :, None, None])
+    return sums[:, :2] / sums[:, 2:3]
 
 
 def orientation_from_vector(vec: torch.Tensor) -> torch.Tensor:

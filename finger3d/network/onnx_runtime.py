@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 #: bump when the exported graphs change (invalidates the disk cache)
-GRAPH_VERSION = 1
+GRAPH_VERSION = 2
 OPSET = 17
 #: the disk cache keeps this many newest graphs (tests export many small throw-away networks)
 CACHE_KEEP = 24
@@ -147,31 +147,44 @@ def make_session(model: bytes, threads: int = 1):
     return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
 
 
-def _gradnet_graph(model: Any):
-    """``model`` (a GradNet) wrapped to return the cells ``predict_cells`` reads: mask8,
-    slope, and for the multi-task variants the eq.-1 vector (a fixed 1x1 convolution over the
-    180 bins, weights taken from ``model.orientation_vector``) and the period."""
-    import torch
-    from torch import nn
+#: ONNX Runtime's blocked (NCHWc) convolutions take channel counts that are multiples of this
+CHANNEL_BLOCK = 8
 
-    from .model import orientation_vector
+
+def blocked_widths(model: Any):
+    """``model`` (a GradNet) widened without changing what it computes (``widen.widen`` with
+    no noise: copied channels, the next layer's weights shared among the copies) so that every
+    layer's channel count is a multiple of ``CHANNEL_BLOCK``; ``model`` itself when it is.
+    The shipped 12-channel first stage runs as 16 channels: more arithmetic, but ONNX Runtime's
+    blocked kernels instead of its generic ones (2 ms less on a full-size ds1 input, same
+    outputs to 1e-6)."""
+    from dataclasses import replace
+
+    from .widen import widen
+
+    spec = model.spec
+    up = lambda c: -(-int(c) // CHANNEL_BLOCK) * CHANNEL_BLOCK  # noqa: E731
+    blocked = replace(spec, widths=tuple(up(c) for c in spec.widths), head=up(spec.head))
+    return model if blocked == spec else widen(model, blocked, noise=0.0).eval()
+
+
+def _gradnet_graph(model: Any):
+    """``model`` (a GradNet) wrapped to return the cells ``predict_cells`` reads
+    (``GradNet.cells``: mask8, slope, and for the multi-task variants the eq.-1 vector and the
+    period), its channels widened to whole blocks (``blocked_widths``). The vector is computed
+    from the orientation logits without their softmax, which with its layout conversions took
+    ~4 ms of ~40 on a full-size ds1 input."""
+    from torch import nn
 
     class GradNetGraph(nn.Module):
         def __init__(self, net: nn.Module):
             super().__init__()
             self.net = net
-            n = net.spec.n_orientations
-            one_hot = torch.eye(n).reshape(1, n, n, 1)        # bin j on "row" j
-            self.register_buffer("bins", orientation_vector(one_hot)[0][..., None])  # (2,n,1,1)
 
-        def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-            out = self.net(x)
-            if "orientation" not in out:
-                return out["mask"], out["slope"]
-            vector = nn.functional.conv2d(out["orientation"], self.bins)
-            return out["mask"], out["slope"], vector, out["period"]
+        def forward(self, x):
+            return self.net.cells(x)
 
-    return GradNetGraph(model).eval()
+    return GradNetGraph(blocked_widths(model)).eval()
 
 
 class OnnxNetwork:
