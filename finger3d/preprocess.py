@@ -205,6 +205,19 @@ def _close(mask_u8: np.ndarray, r: float) -> np.ndarray:
     return _erode(_dilate(mask_u8, r), r)
 
 
+def _smooth_border(mask_u8: np.ndarray, r: int) -> np.ndarray:
+    """The largest filled region of the opening then closing of ``mask_u8`` by a disk of radius
+    ``r``, worked on the mask's bounding box plus 2 r + 3 px (the same result as on the whole
+    image: no step reaches further, and the chamfer distances stay inside the box)."""
+    rows, cols = np.flatnonzero(mask_u8.any(1)), np.flatnonzero(mask_u8.any(0))
+    pad = 2 * r + 3
+    y0, y1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, mask_u8.shape[0])
+    x0, x1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, mask_u8.shape[1])
+    out = np.zeros_like(mask_u8)
+    out[y0:y1, x0:x1] = _largest_filled(_close(_open(np.ascontiguousarray(mask_u8[y0:y1, x0:x1]), r), r))
+    return out
+
+
 def _largest_filled(binary: np.ndarray) -> np.ndarray:
     """The largest external contour of a uint8 0/1 image, drawn filled (holes filled)."""
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -286,7 +299,7 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndar
         r = int(round(0.04 * np.sqrt(float(np.count_nonzero(mask)))))
     r = int(max(r, 0))
     if r > 0 and mask.any():
-        mask = _largest_filled(_close(_open(mask, r), r))       # spurs, bridges, notches
+        mask = _smooth_border(mask, r)                          # spurs, bridges, notches
     return mask.astype(bool), (1.0 - thr if flipped else thr)
 
 
