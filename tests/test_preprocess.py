@@ -519,3 +519,23 @@ def test_small_photos_are_measured_enlarged():
         inter = (back & p.input_mask).sum()
         assert inter / max((back | p.input_mask).sum(), 1) > 0.9, f.name
     assert ok >= 22, ok
+
+
+@pytest.mark.parametrize("radius", [3, 9, 20])
+def test_border_smoothing_on_the_bounding_box_equals_the_whole_image(radius):
+    """The segmentation's opening and closing, worked on the mask's bounding box plus a
+    margin, give the mask they give on the whole image: a blob with spurs and notches, alone,
+    cut by the image border, and two blobs."""
+    from finger3d.preprocess import _close, _largest_filled, _open, _smooth_border
+
+    rng = np.random.default_rng(radius)
+    yy, xx = np.mgrid[0:240, 0:320]
+    blob = (((xx - 150) / 70.0) ** 2 + ((yy - 120) / 90.0) ** 2 <= 1).astype(np.uint8)
+    blob[rng.integers(30, 210, 40), rng.integers(80, 220, 40)] ^= 1          # pits and specks
+    blob[115:120, 215:260] = 1                                               # a spur
+    cases = {"inside": blob, "cut by the border": np.roll(blob, 140, axis=1),
+             "two blobs": blob | np.roll(blob, -120, axis=1) * (xx < 60)}
+    for name, mask in cases.items():
+        whole = _largest_filled(_close(_open(mask, radius), radius))
+        assert np.array_equal(_smooth_border(mask, radius), whole), name
+        assert whole.any() and not np.array_equal(whole, mask), name     # it did smooth
