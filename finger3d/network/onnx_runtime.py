@@ -162,9 +162,12 @@ def blocked_widths(model: Any):
 
     from .widen import widen
 
+    def whole_blocks(channels: int) -> int:
+        return -(-int(channels) // CHANNEL_BLOCK) * CHANNEL_BLOCK
+
     spec = model.spec
-    up = lambda c: -(-int(c) // CHANNEL_BLOCK) * CHANNEL_BLOCK  # noqa: E731
-    blocked = replace(spec, widths=tuple(up(c) for c in spec.widths), head=up(spec.head))
+    blocked = replace(spec, widths=tuple(whole_blocks(c) for c in spec.widths),
+                      head=whole_blocks(spec.head))
     return model if blocked == spec else widen(model, blocked, noise=0.0).eval()
 
 
