@@ -511,7 +511,8 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
                       window_length_px: int | None = None, window_width_px: int | None = None,
                       min_period_px: float = DEFAULT_MIN_PERIOD_PX,
                       max_period_px: float = DEFAULT_MAX_PERIOD_PX,
-                      return_centres: bool = False, smoothing_periods: float = 0.15):
+                      return_centres: bool = False, smoothing_periods: float = 0.15,
+                      region: np.ndarray | None = None):
     """Hong, Wan & Jain (1998) ridge period per block from the x-signature.
 
     For each ``block_px`` block (centre inside the mask) an oriented window of
@@ -523,6 +524,10 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
     7-11 px); the period is the mean distance between its first and last extremum
     (maxima and minima separately, sub-pixel by parabola, then averaged). Hong's sizes at
     500 ppi are 32 x 16 px; by default they are scaled with the coarse period (~3.2 x 1.6 periods).
+
+    ``region`` (bool, the image's shape): analyse only the blocks whose centre lies in it as
+    well (the others NaN); each block's period depends on its own window only, so those blocks
+    get the values they get without it.
 
     Returns
     -------
@@ -545,6 +550,8 @@ def xsignature_period(image: np.ndarray, mask: np.ndarray | None = None,
     ci = np.clip(cys.astype(int), 0, h - 1)
     cj = np.clip(cxs.astype(int), 0, w - 1)
     inside = m[ci[:, None], cj[None, :]]
+    if region is not None:
+        inside = inside & np.asarray(region, bool)[ci[:, None], cj[None, :]]
     out = np.full((cys.size, cxs.size), np.nan, np.float32)
     rr, cc = np.nonzero(inside & np.isfinite(orientation[ci[:, None], cj[None, :]]))
     if rr.size:
@@ -685,7 +692,8 @@ def mean_ridge_period(image: np.ndarray, mask: np.ndarray | None = None,
                                           window_length_px=_even(3.2 * p0),
                                           window_width_px=_even(1.6 * p0),
                                           min_period_px=min_period_px,
-                                          max_period_px=max_period_px, return_centres=True)
+                                          max_period_px=max_period_px, return_centres=True,
+                                          region=rsub)
         ci = np.clip(cy.astype(int), 0, sub.shape[0] - 1)
         cj = np.clip(cx.astype(int), 0, sub.shape[1] - 1)
         return _robust_mean(per[rsub[ci[:, None], cj[None, :]]])

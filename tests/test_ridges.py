@@ -223,3 +223,17 @@ def test_autocorrelation_period_nan_and_mask():
     assert np.isnan(ridges.autocorrelation_period(img, m))
     m[60:180, 80:240] = True
     assert abs(ridges.autocorrelation_period(img, m) / 9.0 - 1) < 0.01
+
+
+def test_xsignature_on_a_region_gives_its_blocks_the_same_periods():
+    """Blocks outside ``region`` are skipped (NaN); the others get exactly the values of the
+    whole-image run (each block's period depends on its own window only)."""
+    yy, xx = np.mgrid[0:160, 0:200].astype(np.float32)
+    img = 0.5 + 0.4 * np.cos(2 * np.pi * (xx * np.cos(0.4) + yy * np.sin(0.4)) / (8.0 + xx / 60.0))
+    region = (xx - 90) ** 2 + (yy - 80) ** 2 <= 50 ** 2
+    whole, (cx, cy) = ridges.xsignature_period(img, None, block_px=10, return_centres=True)
+    part = ridges.xsignature_period(img, None, block_px=10, region=region)
+    inreg = region[np.clip(cy.astype(int), 0, 159)[:, None], np.clip(cx.astype(int), 0, 199)[None, :]]
+    assert np.isfinite(whole[inreg]).mean() > 0.9 and np.isfinite(whole[~inreg]).any()
+    np.testing.assert_array_equal(part[inreg], whole[inreg])
+    assert np.isnan(part[~inreg]).all()
