@@ -252,7 +252,8 @@ def _segmentation_grey(image: np.ndarray, config: PreprocessConfig) -> np.ndarra
     return cv2.GaussianBlur(image, (0, 0), sigma) if sigma > 0 else image
 
 
-def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndarray, float]:
+def segment_finger(image: np.ndarray, config: PreprocessConfig,
+                   blurred: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Finger mask (bool, input frame) and the threshold used (grey level in [0, 1]).
 
     Blur (``segmentation_blur_sigma``), threshold (Otsu or ``config.segmentation_threshold``),
@@ -264,10 +265,15 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig) -> tuple[np.ndar
     ``border_smoothing_px``.
     The finger is taken as the bright class (contactless photos light the finger against a
     darker background); if the bright class covers most of the image border, it is flipped.
+    ``blurred``: the image already blurred so (``_segmentation_grey``, which the axis reads
+    too), to blur it once.
     """
     img = np.asarray(image, np.float32)
-    sigma = segmentation_blur_sigma(img, config)
-    blur = cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
+    if blurred is not None:
+        blur = np.asarray(blurred, np.float32)
+    else:
+        sigma = segmentation_blur_sigma(img, config)
+        blur = cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
     u8 = np.clip(blur * 255.0 + 0.5, 0, 255).astype(np.uint8)
     if config.segmentation_threshold is None:
         t, _ = cv2.threshold(u8, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
@@ -646,7 +652,8 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
         if small_cfg.smoothing_sigma_px is None:   # once: segmentation and the yaw's grey
             small_cfg = dataclasses.replace(small_cfg,
                                             smoothing_sigma_px=segmentation_blur_sigma(small, small_cfg))
-        mask_small, thr = segment_finger(small, small_cfg)
+        grey_small = _segmentation_grey(small, small_cfg)        # segmentation and axis
+        mask_small, thr = segment_finger(small, small_cfg, grey_small)
         # back to full resolution: bilinear on the 0/1 mask, then the 0.5 level (smooth border)
         sx = np.array([[1.0 / fx, 0, 0.5 / fx - 0.5], [0, 1.0 / fy, 0.5 / fy - 0.5]])
         mask = cv2.warpAffine(mask_small.astype(np.float32), sx, (w, h), flags=cv2.INTER_LINEAR,
@@ -656,7 +663,8 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
         if cfg.smoothing_sigma_px is None:
             cfg = dataclasses.replace(cfg, smoothing_sigma_px=segmentation_blur_sigma(img, cfg))
             small_cfg = cfg
-        mask, thr = segment_finger(img, cfg)
+        grey_full = _segmentation_grey(img, cfg)
+        mask, thr = segment_finger(img, cfg, grey_full)
     area = int(np.count_nonzero(mask))
     if area < cfg.min_finger_area_fraction * h * w or area < 32 * 32:
         raise NoFingerError(f"no finger-sized region found (largest region {area} px of {h * w}, "
@@ -681,10 +689,11 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
 
     # 3. yaw and tip
     if mask_small is not None and mask_small.any():
-        axis_small = finger_axis(mask_small, small_cfg, _segmentation_grey(small, small_cfg))
+        axis_small = finger_axis(mask_small, small_cfg, grey_small)
         axis = _scaled_axis(axis_small, fx, fy)
     else:
-        axis_small, axis = None, finger_axis(mask, cfg, _segmentation_grey(img, cfg))
+        grey = grey_full if mask_small is None else _segmentation_grey(img, cfg)
+        axis_small, axis = None, finger_axis(mask, cfg, grey)
     t3 = time.perf_counter()
     timings["yaw"] = t3 - t2
 

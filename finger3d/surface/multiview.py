@@ -131,8 +131,9 @@ def register_view(image: np.ndarray, input_ppi: float, tip_direction: str = "aut
     to_small = np.array([[fx, 0.0, 0.5 * fx - 0.5], [0.0, fy, 0.5 * fy - 0.5]])
     cfg = PreprocessConfig(tip_direction=tip_direction)          # type: ignore[arg-type]
     cfg = dataclasses.replace(cfg, smoothing_sigma_px=segmentation_blur_sigma(small, cfg))
-    mask_s, _ = segment_finger(small, cfg)
-    axis = finger_axis(mask_s, cfg, _segmentation_grey(small, cfg))
+    grey = _segmentation_grey(small, cfg)
+    mask_s, _ = segment_finger(small, cfg, grey)
+    axis = finger_axis(mask_s, cfg, grey)
     rows, cols = int(round(frame_mm[0] / pixel_mm)), int(round(frame_mm[1] / pixel_mm))
     axis_col = 0.5 * (cols - 1)
     # rotate the tip direction to "up" (yaw is CCW from up: rotate by -yaw), tip to (axis_col, TIP_ROW)
