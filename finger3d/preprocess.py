@@ -213,8 +213,9 @@ def _smooth_border(mask_u8: np.ndarray, r: int) -> np.ndarray:
     pad = 2 * r + 3
     y0, y1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, mask_u8.shape[0])
     x0, x1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, mask_u8.shape[1])
+    box = np.ascontiguousarray(mask_u8[y0:y1, x0:x1])
     out = np.zeros_like(mask_u8)
-    out[y0:y1, x0:x1] = _largest_filled(_close(_open(np.ascontiguousarray(mask_u8[y0:y1, x0:x1]), r), r))
+    out[y0:y1, x0:x1] = _largest_filled(_close(_open(box, r), r))
     return out
 
 
