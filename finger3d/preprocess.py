@@ -46,7 +46,7 @@ import numpy as np
 from .config import PreprocessConfig
 from .errors import ConfigError, NoFingerError
 from .units import PIXEL_MM, ppi_from_scale, scale_from_ppi
-from .ridges import autocorrelation_period, coarse_ridge_period, mean_ridge_period, orientation_field
+from .ridges import autocorrelation_period, coarse_ridge_period, mean_ridge_period
 
 __all__ = ["FingerAxis", "Preprocessed", "central_disk", "finger_axis", "preprocess",
            "scale_for", "segment_finger", "to_input", "to_preprocessed"]
@@ -709,7 +709,7 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
     expected = axis.width_px / FINGER_WIDTH_PERIODS
     if np.isfinite(expected) and expected < SMALL_PERIOD_PX and not _enlarged:
         return _preprocess_enlarged(img, cfg, ENLARGED_PERIOD_PX / expected, t0)
-    period, _ = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
+    period = _disk_period(enhanced, mask, (cx, cy, radius), cfg)
     if not np.isfinite(period):   # no clear period in the disk: the whole finger's coarse one
         period = coarse_ridge_period(enhanced, mask, cfg.min_ridge_period_px,
                                      cfg.max_ridge_period_px)[0]
@@ -833,10 +833,9 @@ def central_disk(mask: np.ndarray, axis: FingerAxis,
 
 
 def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, float, float],
-                 cfg: PreprocessConfig) -> tuple[float, float]:
-    """Mean ridge period (input px) in the central disk, and the ridge evidence there: the mean
-    structure-tensor coherence in [0, 1] at the scale of that period (real ridges >= 0.58 on
-    the ds1 photos, noise or a smooth blob <= 0.22)."""
+                 cfg: PreprocessConfig) -> float:
+    """Mean ridge period (input px) in the central disk (NaN where none is found); whether the
+    finger has ridges at all is ``quality.assess_ridges``'s call, on the preprocessed frame."""
     cx, cy, r = disk
     h, w = mask.shape
     pad = int(np.ceil(r + 2 * cfg.max_ridge_period_px))
@@ -872,17 +871,4 @@ def _disk_period(enhanced: np.ndarray, mask: np.ndarray, disk: tuple[float, floa
     if np.isfinite(spectral) and not (np.isfinite(period) and
                                       abs(np.log(period / spectral)) <= np.log(cfg.period_agreement)):
         period = spectral
-    if not np.isfinite(period):
-        return period, 0.0
-    # coherence on the disk's box plus two periods (the tensor smoothing reaches ~one period)
-    m_ = int(np.ceil(dr + 2.0 * period))
-    ya, yb = max(int(dcy) - m_, 0), min(int(dcy) + m_ + 1, sub.shape[0])
-    xa, xb = max(int(dcx) - m_, 0), min(int(dcx) + m_ + 1, sub.shape[1])
-    _, coh = orientation_field(sub[ya:yb, xa:xb], msub[ya:yb, xa:xb],
-                               gradient_sigma_px=max(period / 8.0, 0.5),
-                               smoothing_sigma_px=period, return_coherence=True)
-    period = period / np.sqrt(fx * fy)
-    yy, xx = np.ogrid[ya:yb, xa:xb]
-    in_disk = msub[ya:yb, xa:xb] & (((xx - dcx) ** 2 + (yy - dcy) ** 2) <= dr * dr)
-    vals = coh[in_disk & np.isfinite(coh)]
-    return period, float(vals.mean()) if vals.size else 0.0
+    return period / np.sqrt(fx * fy)
