@@ -742,17 +742,19 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
     cy1 = int(np.clip(np.ceil(cin[:, 1].max()) + pad + 1, cy0 + 1, h))
     src_grey = img[cy0:cy1, cx0:cx1]
     src_enh = np.where(mask[cy0:cy1, cx0:cx1], enhanced[cy0:cy1, cx0:cx1], 0.0).astype(np.float32)
-    # grey, enhanced and mask as the channels of one image: one blur (grey and enhanced), one
-    # warp (OpenCV filters and samples each channel alike: the same result as one by one)
-    planes = cv2.merge([np.ascontiguousarray(src_grey, np.float32), src_enh])
+    # grey and enhanced blurred, then the three warped one by one: as fast single-channel
+    # images (merged into one 3-channel image they took twice as long, for the same values to
+    # 6e-8; OpenCV's 2-channel bilinear warp is coarser, up to 0.008 off)
+    planes = [np.ascontiguousarray(src_grey, np.float32), src_enh]
     if sigma > 0:
-        planes = cv2.GaussianBlur(planes, (0, 0), sigma)
-    planes = cv2.merge([planes, mask[cy0:cy1, cx0:cx1].astype(np.float32)])
+        planes = [cv2.GaussianBlur(p, (0, 0), sigma) for p in planes]
+    planes.append(mask[cy0:cy1, cx0:cx1].astype(np.float32))
     mc = m.copy()
     mc[:, 2] += m[:, :2] @ np.array([cx0, cy0], float)
     size = (out_w, out_h)
-    warped = cv2.warpAffine(planes, mc, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    grey_p, enh_p, mask_p = warped[..., 0], warped[..., 1], warped[..., 2] >= 0.5
+    grey_p, enh_p, mask_p = (cv2.warpAffine(p, mc, size, flags=cv2.INTER_LINEAR,
+                                            borderMode=cv2.BORDER_CONSTANT) for p in planes)
+    mask_p = mask_p >= 0.5
     enh_p = np.where(mask_p, np.clip(enh_p, 0.0, 1.0), 0.0).astype(np.float32)
     grey_p = np.clip(grey_p, 0.0, 1.0).astype(np.float32)
     centre_p = m @ np.array([cx, cy, 1.0])

@@ -143,13 +143,30 @@ def _background(profile: np.ndarray, radius_bins: np.ndarray, lo: float, hi: flo
         return (bg, 0.0) if return_slope else bg
     lx, ly = np.log(ks.astype(float)), np.log(profile[ks])
     keep = np.ones(ks.size, bool)
-    coef = np.array([-2.0, 0.0])
+    slope = intercept = 0.0
     for _ in range(4):
-        coef = np.polyfit(lx[keep], ly[keep], 1)
-        res = ly - np.polyval(coef, lx)
-        keep = res <= np.quantile(res, 0.6)
-    bg = np.exp(np.polyval(coef, np.log(k))).astype(np.float32)
-    return (bg, float(coef[0])) if return_slope else bg
+        slope, intercept = _line_fit(lx[keep], ly[keep])
+        keep = _at_most_quantile(ly - (slope * lx + intercept), 0.6)
+    bg = np.exp(slope * np.log(k) + intercept).astype(np.float32)
+    return (bg, float(slope)) if return_slope else bg
+
+
+def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares line y = slope x + intercept (``np.polyfit(x, y, 1)`` in closed form, to
+    float rounding, without its SVD)."""
+    dx = x - x.mean()
+    slope = float(dx @ (y - y.mean()) / (dx @ dx)) if dx.size > 1 and (dx @ dx) > 0 else 0.0
+    return slope, float(y.mean() - slope * x.mean())
+
+
+def _at_most_quantile(values: np.ndarray, q: float) -> np.ndarray:
+    """``values <= np.quantile(values, q)`` (linear interpolation between the order
+    statistics), from one sort of a short 1D array."""
+    v = np.sort(values)
+    pos = q * (v.size - 1)
+    i = int(np.floor(pos))
+    j = min(i + 1, v.size - 1)
+    return values <= v[i] + (v[j] - v[i]) * (pos - i)
 
 
 def _even(n: float) -> int:
@@ -321,15 +338,8 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
                                           0.5, 1.0), 1.0)
     fx, fy, freq = fx * shrink, fy * shrink, freq * shrink
     # quality: power within about one bin of the peak over the in-band power
-    # (within 1.5 bins of +k or -k; the rfft half plane holds -k only near kx = 0)
-    dy1 = (fyv[None, :, None] - fy[:, None, None]) ** 2
-    dy2 = (fyv[None, :, None] + fy[:, None, None]) ** 2
-    dx1 = (fxv[None, None, :] - fx[:, None, None]) ** 2
-    dx2 = (fxv[None, None, :] + fx[:, None, None]) ** 2
-    r2 = (1.5 / b) ** 2
-    near = ((dy1 + dx1) <= r2) | ((dy2 + dx2) <= r2)
     band_power = np.where(band[None], power, 0.0).sum(axis=(1, 2))
-    peak_power = np.where(near & band[None], power, 0.0).sum(axis=(1, 2))
+    peak_power = _power_near_peak(power, band, fy, fx, fyv, fxv)
     with np.errstate(invalid="ignore", divide="ignore"):
         q = np.where(band_power > 0, peak_power / band_power, 0.0)
         p = np.where(freq > 0, 1.0 / freq, np.nan)
@@ -340,6 +350,36 @@ def block_spectra(image: np.ndarray, mask: np.ndarray | None = None, block_px: i
     orient[sel_r, sel_c] = o
     quality[sel_r, sel_c] = q
     return out
+
+
+def _power_near_peak(power: np.ndarray, band: np.ndarray, fy: np.ndarray, fx: np.ndarray,
+                     fyv: np.ndarray, fxv: np.ndarray) -> np.ndarray:
+    """Each block's in-band power (rfft layout (n, b, b/2+1)) at the bins within 1.5 bins of
+    its wave vector +k = (fy, fx) or of -k (cycles / px; the half plane holds -k only near
+    kx = 0). Only the 5 x 5 bins around each of +-k are looked at: the same bins, by the same
+    test, as the whole grid."""
+    n, b, nh = power.shape
+    r2 = (1.5 / b) ** 2
+    off = np.arange(-2, 3)
+    rows = np.arange(n)[:, None, None]
+    total = np.zeros(n, power.dtype)
+    for sign in (1.0, -1.0):
+        sy = np.rint(sign * fy * b)[:, None, None] + off[None, :, None]      # signed row bins
+        sx = np.rint(sign * fx * b)[:, None, None] + off[None, None, :]
+        inside = (sy >= -(b // 2)) & (sy < b - b // 2) & (sx >= 0) & (sx <= nh - 1)
+        iy = np.where(sy >= 0, sy, sy + b).clip(0, b - 1).astype(int)
+        ix = sx.clip(0, nh - 1).astype(int)
+        iy, ix = np.broadcast_to(iy, inside.shape), np.broadcast_to(ix, inside.shape)
+        gy, gx = fyv[iy], fxv[ix]
+        near_plus = ((gy - fy[:, None, None]) ** 2 + (gx - fx[:, None, None]) ** 2) <= r2
+        if sign > 0:
+            take = inside & near_plus
+        else:       # near -k, and not already counted as near +k
+            near_minus = ((gy + fy[:, None, None]) ** 2 + (gx + fx[:, None, None]) ** 2) <= r2
+            take = inside & near_minus & ~near_plus
+        take &= band[iy, ix]
+        total += np.where(take, power[rows, iy, ix], 0.0).reshape(n, -1).sum(axis=1)
+    return total
 
 
 def _refine_excess(excess: np.ndarray, ky: np.ndarray, kx: np.ndarray,

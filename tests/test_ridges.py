@@ -237,3 +237,34 @@ def test_xsignature_on_a_region_gives_its_blocks_the_same_periods():
     assert np.isfinite(whole[inreg]).mean() > 0.9 and np.isfinite(whole[~inreg]).any()
     np.testing.assert_array_equal(part[inreg], whole[inreg])
     assert np.isnan(part[~inreg]).all()
+
+
+@pytest.mark.parametrize("b", [16, 20, 32, 64])
+def test_power_near_the_peak_sums_the_bins_the_whole_grid_mask_picks(b):
+    """The 5x5 windows around +-k hold every bin within 1.5 bins of the peak, none twice
+    (block_spectra's quality), on random spectra, peaks on bin edges and on the kx = 0 column."""
+    rng = np.random.default_rng(b)
+    nh = b // 2 + 1
+    fyv, fxv = np.fft.fftfreq(b), np.arange(nh) / b
+    band = (np.hypot(fyv[:, None], fxv[None, :]) >= 1.2 / b)
+    n = 200
+    power = rng.random((n, b, nh)).astype(np.float32)
+    fy, fx = rng.uniform(-0.5, 0.5, n), rng.uniform(0.0, 0.5, n)
+    fy[:20] = (np.rint(fy[:20] * b) + 0.5) / b          # half-way between two rows
+    fx[20:40] = 0.0                                     # -k in the half plane too
+    fy[40:50], fx[40:50] = 1.0 / b, 0.5 / b             # +k and -k 2.2 bins apart
+    r2 = (1.5 / b) ** 2
+    near = (((fyv[None, :, None] - fy[:, None, None]) ** 2 + (fxv[None, None, :] - fx[:, None, None]) ** 2 <= r2)
+            | ((fyv[None, :, None] + fy[:, None, None]) ** 2 + (fxv[None, None, :] + fx[:, None, None]) ** 2 <= r2))
+    want = np.where(near & band[None], power, 0.0).astype(np.float64).sum(axis=(1, 2))
+    got = ridges._power_near_peak(power, band, fy, fx, fyv, fxv)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_background_line_fit_and_quantile_match_numpy():
+    rng = np.random.default_rng(3)
+    for n in (3, 7, 40):
+        x = np.log(np.arange(1, n + 1) + rng.random())
+        y = rng.normal(size=n)
+        np.testing.assert_allclose(ridges._line_fit(x, y), np.polyfit(x, y, 1), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(ridges._at_most_quantile(y, 0.6), y <= np.quantile(y, 0.6))
