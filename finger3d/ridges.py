@@ -366,7 +366,8 @@ def _power_near_peak(power: np.ndarray, band: np.ndarray, fy: np.ndarray, fx: np
     for sign in (1.0, -1.0):
         sy = np.rint(sign * fy * b)[:, None, None] + off[None, :, None]      # signed row bins
         sx = np.rint(sign * fx * b)[:, None, None] + off[None, None, :]
-        inside = (sy >= -(b // 2)) & (sy < b - b // 2) & (sx >= 0) & (sx <= nh - 1)
+        inside = (sy >= -(b // 2)) & (sy < b - b // 2) & (sx >= 0) & (sx <= nh - 1)  # NaN: no
+        sy, sx = np.nan_to_num(sy), np.nan_to_num(sx)
         iy = np.where(sy >= 0, sy, sy + b).clip(0, b - 1).astype(int)
         ix = sx.clip(0, nh - 1).astype(int)
         iy, ix = np.broadcast_to(iy, inside.shape), np.broadcast_to(ix, inside.shape)

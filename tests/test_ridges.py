@@ -259,6 +259,9 @@ def test_power_near_the_peak_sums_the_bins_the_whole_grid_mask_picks(b):
     want = np.where(near & band[None], power, 0.0).astype(np.float64).sum(axis=(1, 2))
     got = ridges._power_near_peak(power, band, fy, fx, fyv, fxv)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+    nan = ridges._power_near_peak(power[:2], band, np.array([np.nan, 0.1]), np.array([0.1, np.nan]),
+                                  fyv, fxv)
+    np.testing.assert_array_equal(nan, [0.0, 0.0])     # as the whole-grid test: no bin is near NaN
 
 
 def test_background_line_fit_and_quantile_match_numpy():
