@@ -96,6 +96,10 @@ class FusionConfig:
     # rig gives the nominal 45 deg (silhouettes do not fix the magnitude); the side views'
     # ridges line up with the front's at 52 (genuine score vs the device print, docs/fusion.md)
     side_angle_deg: float | None = 52.0
+    # the finger's pitch against the rig's axis (deg, the synthetic pose's sign: - = tip away
+    # from the cameras): a number, "axes" (from how the finger leans in the side views,
+    # :func:`pitch_from_axes`) or "texture" (the best agreement of the views' textures)
+    pitch_deg: float | str = 0.0
 
 
 #: RGB of each view (in ``FusedPrint.view_names`` order) where it is the main source
@@ -326,16 +330,43 @@ def _principal_point(reg, geo: ViewGeometry) -> tuple[float, float] | None:
     return float(p[0]), float(p[1])
 
 
+def view_tilt(pitch: float, phi: float) -> float:
+    """How far (rad) a finger pitched by ``pitch`` (rad, against the rig's axis) tilts towards
+    the camera at ``phi`` (rad round the axis from the front), once that camera's picture is
+    turned upright: atan(tan(pitch) cos(phi)). The rest of the pitch leans the finger sideways
+    in that picture (:func:`pitch_from_axes`), which the registration turns away."""
+    return float(np.arctan(np.tan(pitch) * np.cos(phi)))
+
+
+def pitch_from_axes(yaws_deg: Sequence[float], angles_deg: Sequence[float],
+                    min_side_deg: float = 15.0) -> float:
+    """The finger's pitch (deg, the synthetic pose's sign) from how its axis leans in the side
+    views. A camera ``phi`` round the rig's axis sees a finger pitched by p lean by
+    atan(sin(phi) tan(p)) against the front camera's picture, to the left in one side view and
+    to the right in the other; each side gives p from its yaw difference to the front
+    (``yaws_deg``: every view's axis direction in its photo, deg CCW, the front first) and the
+    sides are averaged, which cancels the front's own axis error when they lie on both sides.
+    Views within ``min_side_deg`` of the front are not used; 0 when no side view is left."""
+    front = float(yaws_deg[0])
+    out = []
+    for yaw, ang in zip(yaws_deg[1:], angles_deg[1:]):
+        if abs(ang) < min_side_deg:
+            continue
+        lean = (float(yaw) - front + 45.0) % 90.0 - 45.0      # photos may be turned by 90 deg
+        out.append(-np.degrees(np.arctan(np.tan(np.radians(lean)) / np.sin(np.radians(ang)))))
+    return float(np.mean(out)) if out else 0.0
+
+
 def _project(X, Z, row, phi: float, reg, geo: ViewGeometry, pitch: float = 0.0):
     """Common-frame (col, row, depth z mm from the axis) of points of the cross-sections (X, Z
     front-frame mm of model row ``row``) in view ``phi``. ``pitch`` (rad; the synthetic
-    pose's sign convention) tilts the cross-sections: a point z mm behind the axis shows
-    z sin(pitch) mm lower in the picture."""
+    pose's sign convention) tilts the cross-sections against the rig's axis: a point z mm
+    behind the axis shows z sin(tilt) mm lower in the picture (:func:`view_tilt`)."""
     ca, sa = np.cos(phi), np.sin(phi)
     t = ca * X + sa * Z
     z = -sa * X + ca * Z
     col = reg.axis_col + t / reg.pixel_mm
-    row = row + z * np.sin(pitch) / reg.pixel_mm
+    row = row + z * np.sin(view_tilt(pitch, phi)) / reg.pixel_mm
     cp = _principal_point(reg, geo)
     if cp is not None:
         m = geo.distance_mm / (geo.distance_mm + z)
@@ -355,13 +386,14 @@ def _view_surface_uv(finger, reg, geo: ViewGeometry, pitch: float = 0.0, iterati
     cp = _principal_point(reg, geo)
     m = np.ones_like(cols)
     z = np.zeros_like(cols)
+    tilt = np.sin(view_tilt(pitch, phi)) / reg.pixel_mm
     for _ in range(iterations if (cp is not None or pitch) else 1):
         if cp is not None:
             c_true = cp[0] + (cols - cp[0]) / m
             r_true = cp[1] + (rows - cp[1]) / m
         else:
             c_true, r_true = cols, rows
-        r_true = r_true - z * np.sin(pitch) / reg.pixel_mm
+        r_true = r_true - z * tilt
         a, b, cx, cz = row_params(finger, r_true)
         t = (c_true - reg.axis_col) * reg.pixel_mm
         X, Z = ray_hit(t, a, b, cx, cz, phi)
@@ -465,16 +497,17 @@ def _sample_at(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 # the entry point
 # --------------------------------------------------------------------------------------------
 def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None = None,
-                      config: FusionConfig = FusionConfig(), pitch_deg: float | None = 0.0
+                      config: FusionConfig = FusionConfig(), pitch_deg: float | str | None = None
                       ) -> MultiViewReconstruction:
     """Fuse the views of one capture into one 3D finger and one rolled print (module docstring).
 
     images: one photo (path, bytes-free array) per rig view in the rig's order, or a mapping
         {view name: photo}. rig: a :class:`finger3d.rig.Rig` or a bundled rig's name (ds1).
     geometry: the views' :class:`ViewGeometry` instead of the rig's (e.g. a synthetic camera's).
-    pitch_deg: the finger's pitch (deg, the sign of ``finger3d.synth``'s pose: - = tip away
-        from the cameras): it tilts the cross-sections against the image rows; None estimates
-        it from the views' agreement (:func:`_estimate_pitch`).
+    pitch_deg: the finger's pitch against the rig's axis (deg, the sign of ``finger3d.synth``'s
+        pose: - = tip away from the cameras), "axes" or "texture" (estimated, see
+        ``FusionConfig.pitch_deg``); None: ``config.pitch_deg``. It tilts the cross-sections
+        against the image rows.
     Raises ConfigError / InputNotFoundError / ImageDecodeError naming a missing or unreadable
     view; NoFingerError when the front view, or every side view, fails the finger check.
     """
@@ -482,6 +515,10 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
     from .surface.multiview import align_axes, fit_ellipses, register_view, row_profiles
     from .surface.rolled import rolled_finger
 
+    if pitch_deg is None:
+        pitch_deg = config.pitch_deg
+    if isinstance(pitch_deg, str) and pitch_deg not in ("axes", "texture"):
+        raise ConfigError(f"pitch_deg must be a number, 'axes' or 'texture', not {pitch_deg!r}")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if geometry is None:
@@ -542,7 +579,7 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
     angles = [g.angle_deg for g in geos]
     a, b, c_x, c_z = fit_ellipses(prof.half, prof.centre, angles)
     a, b, c_x, c_z = (np.where(prof.valid, p, np.nan) for p in (a, b, c_x, c_z))
-    pitch = np.radians(pitch_deg or 0.0)
+    pitch = 0.0 if isinstance(pitch_deg, str) else np.radians(float(pitch_deg))
     finger = rolled_finger(a, b, c_x, c_z, PIXEL_MM)
     timings["shape"] = time.perf_counter() - t
 
@@ -555,7 +592,10 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
     t = time.perf_counter()
     prepared = [(_normalised(reg.image, reg.mask, config, reg.pixel_mm),
                  cv2.distanceTransform(reg.mask.astype(np.uint8), cv2.DIST_L2, 5)) for reg in regs]
-    if pitch_deg is None:
+    if pitch_deg == "axes":
+        pitch_deg_used = pitch_from_axes([r.yaw_deg for r in regs], [g.angle_deg for g in geos])
+        pitch = np.radians(pitch_deg_used)
+    elif pitch_deg == "texture":
         pitch_deg_used = _estimate_pitch(lay.grid, regs, geos, prepared, config)
         pitch = np.radians(pitch_deg_used)
     else:

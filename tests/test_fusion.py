@@ -221,3 +221,44 @@ def test_cli_fuse_folder_and_missing_view(tmp_path, capsys):
     code = main(["fuse", str(folder), "--rig", "ds1", "--out", str(tmp_path / "o"), "--no-mesh",
                  "--no-minutiae", "--no-nfiq2", "--quiet"])
     assert code == 0
+
+
+def test_cli_fuse_refuses_a_pitch_that_is_not_one(tmp_path, capsys):
+    photos = [str(DS1 / f"1_3_1_{v}.png") for v in (0, 1, 2)]
+    code = main(["fuse", *photos, "--out", str(tmp_path / "o"), "--pitch", "steep"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--pitch: 'steep'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_view_tilt_is_the_pitch_towards_each_camera():
+    from finger3d.fusion import view_tilt
+
+    p = np.radians(8.0)
+    assert view_tilt(p, 0.0) == pytest.approx(p)
+    assert view_tilt(p, np.radians(90.0)) == pytest.approx(0.0, abs=1e-12)
+    # a camera 45 deg round sees tan(tilt) = tan(pitch) cos 45
+    assert np.tan(view_tilt(p, np.radians(-45.0))) == pytest.approx(np.tan(p) * np.sqrt(0.5))
+
+
+@pytest.mark.parametrize("cameras", ["rig", "finger"])
+def test_pitch_read_off_how_the_finger_leans_in_the_side_views(cameras):
+    """A rig's side cameras see a pitched finger lean sideways, one to the left and one to the
+    right; ``pitch_deg="axes"`` reads the pitch off those leans. Where the side cameras turn
+    with the pitched finger (the generator before 24 Dec) nothing leans and it reads ~0."""
+    from finger3d.synth import SynthConfig, finger_seed, generate_finger
+
+    sample = generate_finger(finger_seed(2121, 7), views=ORDER, captures=1, contact=0,
+                             config=SynthConfig(side_cameras=cameras))
+    caps = sample.captures[0]
+    truths = [caps[v].truth for v in ORDER]
+    true_pitch = truths[0].meta["pose"]["pitch_deg"]
+    assert true_pitch < -6.0                       # the finger this test was chosen for
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mv = reconstruct_views([caps[v].image for v in ORDER], pitch_deg="axes",
+                               geometry=synthetic_geometry(truths, ORDER))
+    if cameras == "rig":
+        assert abs(mv.pitch_deg - true_pitch) < 2.5
+    else:
+        assert abs(mv.pitch_deg) < 2.5

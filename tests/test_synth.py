@@ -24,7 +24,8 @@ def sample():
 
 def _pose(meta: dict) -> Pose:
     p = meta["pose"]
-    return Pose(p["yaw_deg"], p["roll_deg"], p["pitch_deg"], p["tip_direction"], tuple(p["translation"]))
+    return Pose(p["yaw_deg"], p["roll_deg"], p["pitch_deg"], p["tip_direction"], tuple(p["translation"]),
+                p.get("rig_deg", 0.0))
 
 
 def _camera(meta: dict) -> Camera:
@@ -191,3 +192,34 @@ def test_true_orientation_matches_the_rendered_ridges(sample):
         diff = np.abs((est[sel] - t.orientation[sel] + 90.0) % 180.0 - 90.0)
         assert np.median(diff) < 5.0, (view, np.median(diff))
         assert np.percentile(diff, 90) < 15.0, (view, np.percentile(diff, 90))
+
+
+def test_side_cameras_turn_about_the_rig_axis_whatever_the_pitch():
+    """A rig's side camera sits ``rig_deg`` round the rig's axis from the front camera: the turn
+    from the front camera's pose to its pose keeps the rig's axis (the front's upright finger
+    axis) fixed, by the rig angle, whatever the pitch. Turning with the finger instead (rig_deg
+    0, the generator before 24 Dec) keeps the pitched finger's axis fixed. Without pitch both
+    are the same pose."""
+    yaw, pitch, roll0, turn = 7.0, -9.0, 3.0, 45.0
+    front = Pose(yaw, roll0, pitch, "up", (0.0, 0.0, 0.0))
+    rig = Pose(yaw, roll0 + turn, pitch, "up", (0.0, 0.0, 0.0), rig_deg=turn)
+    along = Pose(yaw, roll0 + turn, pitch, "up", (0.0, 0.0, 0.0))
+    rig_axis = Pose(yaw, 0.0, 0.0, "up", (0.0, 0.0, 0.0)).rotation @ np.array([0.0, 1.0, 0.0])
+    finger_axis = front.rotation @ np.array([0.0, 1.0, 0.0])
+    rel = rig.rotation @ front.rotation.T
+    assert np.allclose(rel @ rig_axis, rig_axis)
+    assert np.degrees(np.arccos((np.trace(rel) - 1) / 2)) == pytest.approx(turn)
+    rel_along = along.rotation @ front.rotation.T
+    assert np.allclose(rel_along @ finger_axis, finger_axis)
+    assert not np.allclose(rel_along @ rig_axis, rig_axis, atol=1e-2)
+    flat = dict(yaw_deg=yaw, roll_deg=roll0 + turn, pitch_deg=0.0, tip_direction="up",
+                translation=(0.0, 0.0, 0.0))
+    assert np.allclose(Pose(**flat, rig_deg=turn).rotation, Pose(**flat).rotation)
+
+
+def test_generated_side_views_record_their_rig_angle(sample):
+    rig = {v: sample.captures[0][v].truth.meta["pose"]["rig_deg"] for v in ("front", "left", "right")}
+    assert rig == {"front": 0.0, "left": -45.0, "right": 45.0}
+    with pytest.raises(ValueError, match="side_cameras"):
+        generate_finger(SEED, views=("front",), captures=1, contact=0,
+                        config=SynthConfig(side_cameras="tripod"))

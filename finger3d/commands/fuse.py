@@ -24,8 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default="ds1", help="rig profile: a bundled name or a JSON path "
                         "(default ds1)")
     parser.add_argument("--out", type=Path, default=Path("."), help="output folder (default: .)")
-    parser.add_argument("--pitch", type=float, default=0.0, metavar="DEG",
-                        help="the finger's pitch in degrees (default 0; 'nan' estimates it)")
+    parser.add_argument("--pitch", default=None, metavar="DEG|axes|texture",
+                        help="the finger's pitch against the rig's axis in degrees, or estimated: "
+                             "'axes' (how the finger leans in the side views) or 'texture' (the "
+                             "views' best agreement); default FusionConfig's (0)")
     parser.add_argument("--no-mesh", action="store_true", help="skip mesh.ply / mesh.glb")
     parser.add_argument("--no-minutiae", action="store_true", help="skip the NBIS minutiae")
     parser.add_argument("--no-nfiq2", action="store_true", help="skip the NFIQ2 score")
@@ -55,9 +57,24 @@ def views_in(paths: list[Path], rig) -> dict[str, str] | list[str]:
     return [str(p) for p in paths]
 
 
-def run(args: argparse.Namespace) -> int:
+def _pitch(text: str | None) -> float | str | None:
+    """--pitch: None (the config's), "axes", "texture" or a finite number of degrees."""
     import math
 
+    from ..errors import ConfigError
+
+    if text is None or text in ("axes", "texture"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value) or abs(value) > 45.0:
+        raise ConfigError(f"--pitch: {text!r} is not a pitch in degrees (-45 to 45), 'axes' or 'texture'")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
     from ..export import ExportOptions
     from ..fusion import reconstruct_views
     from ..fusion_export import export_fused
@@ -65,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.rig)
     photos = views_in(list(args.photos), rig)
-    pitch = None if math.isnan(args.pitch) else args.pitch
-    mv = reconstruct_views(photos, rig, pitch_deg=pitch)
+    mv = reconstruct_views(photos, rig, pitch_deg=_pitch(args.pitch))
     opts = ExportOptions(mesh=not args.no_mesh, minutiae=not args.no_minutiae,
                          nfiq2=not args.no_nfiq2)
     report = export_fused(mv, args.out, opts)

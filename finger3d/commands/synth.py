@@ -6,7 +6,10 @@
 ``--pitch-sd`` / ``--roll-sd`` set the pose jitter (deg; defaults 5 and 4, ``SynthConfig``); with
 the same --seed a set made with other values holds the same fingers, textures, distances and
 yaws, only the pitch and the roll jitter differ (``--pitch-sd 0 --roll-sd 0``: a rig with a
-finger guide). ``--period-variation`` scales the variation of the ridge period over each finger
+finger guide). ``--side-cameras`` (default rig) says how the side views' cameras sit: round the
+rig's axis, as in a real rig, where a pitched finger leans sideways in the side pictures, or
+round the finger's own pitched axis (finger: how sets before 24 Dec 2026 were made; the same
+photos where the pitch is 0). ``--period-variation`` scales the variation of the ridge period over each finger
 (default 1; 0: one target period per finger; the same fingers otherwise). The settings are
 recorded in ``synth.json``; resuming with other ones is refused.
 
@@ -54,6 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--imaging", default="default", choices=["default", "ds1"],
                         help="imaging profile: the generator's own ranges, or ds1-like ridge "
                              "contrast and sensor noise (docs/synth.md, 'Against real photos')")
+    parser.add_argument("--side-cameras", default=SynthConfig.side_cameras, choices=["rig", "finger"],
+                        help="the side views' cameras turn about the rig's axis, so a pitched finger "
+                             "leans in their pictures (rig, default: a real multi-camera rig), or "
+                             "about the finger's own pitched axis (finger: sets made before 24 Dec "
+                             "2026, e.g. assets/samples)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -69,8 +77,8 @@ def _record_settings(out: Path, settings: dict) -> None:
     if path.exists():
         try:
             old = json.loads(path.read_text())
-            old = {"period_variation": 1.0, "imaging": "default", **old}   # records from before
-                                                                           # the options existed
+            old = {"period_variation": 1.0, "imaging": "default", "side_cameras": "finger",
+                   **old}                  # records from before the options existed
         except (ValueError, TypeError):
             raise ConfigError(f"{path}: not a readable settings record (JSON); remove it or "
                               "choose another --out") from None
@@ -98,7 +106,8 @@ def _make_one(index: int, seed: int, views: tuple[str, ...], captures: int, cont
     cfg = replace(SynthConfig(), tip_direction=settings["tip_direction"],
                   pitch_sd_deg=settings["pitch_sd_deg"], roll_sd_deg=settings["roll_sd_deg"],
                   period_variation=settings["period_variation"],
-                  imaging_profile=settings.get("imaging", "default"))
+                  imaging_profile=settings.get("imaging", "default"),
+                  side_cameras=settings.get("side_cameras", "finger"))
     sample = generate_finger(finger_seed(seed, index), views=views, captures=captures,
                              contact=contact, config=cfg, finger=index)
     return write_finger(sample, out, compresslevel=compress if compress == "lzma" else int(compress))
@@ -128,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     out = check_writable_dir(args.out)
     settings = {"seed": args.seed, "tip_direction": args.tip_direction,
                 "pitch_sd_deg": float(args.pitch_sd), "roll_sd_deg": float(args.roll_sd),
-                "period_variation": float(args.period_variation), "imaging": args.imaging}
+                "period_variation": float(args.period_variation), "imaging": args.imaging,
+                "side_cameras": args.side_cameras}
     _record_settings(Path(out), settings)
     indices = range(args.start, args.start + args.fingers)
     rows: list[dict] = []

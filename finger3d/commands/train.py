@@ -20,6 +20,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "or --cache (resumable)")
     p.add_argument("--captures", type=int, default=2, help="captures per finger when generating")
     p.add_argument("--data-seed", type=int, default=1000, help="dataset seed when generating")
+    p.add_argument("--side-cameras", default="rig", choices=["rig", "finger"],
+                   help="when generating: the side cameras turn about the rig's axis (rig, default) "
+                        "or about the finger's own pitched axis (finger: the shipped weights' sets, "
+                        "made before 24 Dec 2026)")
     p.add_argument("--workers", type=int, default=2, help="generator processes")
     p.add_argument("--cache", type=Path, default=Path("data-cache"),
                    help="folder for generated data and runs (git-ignored)")
@@ -68,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         from ..network.gen import generate_dataset
 
         generate_dataset(data, args.generate, args.data_seed, captures=args.captures,
-                         workers=args.workers, progress=not args.quiet)
+                         workers=args.workers, progress=not args.quiet,
+                         side_cameras=args.side_cameras)
     out = args.out or (args.cache / "runs" / f"{args.variant}-s{args.seed}")
     cfg = TrainConfig(data=str(data), out=str(out), variant=args.variant,
                       widths=tuple(args.widths), head=args.head, prior=args.prior, seed=args.seed,

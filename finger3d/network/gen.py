@@ -12,13 +12,13 @@ from pathlib import Path
 from typing import Iterable
 
 
-def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
-    out, index, dataset_seed, views, captures = args
+def _one(args: tuple[str, int, int, tuple[str, ...], int, str]) -> list[dict]:
+    out, index, dataset_seed, views, captures, side_cameras = args
     import cv2
 
     cv2.setNumThreads(1)
     from ..groundtruth import load_truth_file as load_truth
-    from ..synth import finger_seed, generate_finger, write_finger
+    from ..synth import SynthConfig, finger_seed, generate_finger, write_finger
     from ..synth.dataset import finished_rows
     from .data import prepare_synthetic
     from .train import cache_name
@@ -26,7 +26,8 @@ def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
     rows = finished_rows(out, index)
     if rows is None:
         sample = generate_finger(finger_seed(dataset_seed, index), views=views, captures=captures,
-                                 contact=0, finger=index)
+                                 contact=0, finger=index,
+                                 config=SynthConfig(side_cameras=side_cameras))
         rows = write_finger(sample, out, compresslevel=1)
         caps = {f"{r['image']}": c for r, c in zip(
             [r for r in rows if r["kind"] == "contactless"],
@@ -61,8 +62,10 @@ def _one(args: tuple[str, int, int, tuple[str, ...], int]) -> list[dict]:
 
 def generate_dataset(out: str | Path, n_fingers: int, seed: int, views: Iterable[str] =
                      ("front", "left", "right"), captures: int = 2, workers: int = 2,
-                     start: int = 0, progress: bool = True) -> Path:
-    """Generate fingers ``start .. start+n_fingers-1`` of dataset ``seed`` into ``out``."""
+                     start: int = 0, progress: bool = True, side_cameras: str = "rig") -> Path:
+    """Generate fingers ``start .. start+n_fingers-1`` of dataset ``seed`` into ``out``
+    (``side_cameras``: ``SynthConfig.side_cameras``; "finger" remakes the sets made before
+    24 Dec 2026, such as the shipped network's training sets)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -72,7 +75,7 @@ def generate_dataset(out: str | Path, n_fingers: int, seed: int, views: Iterable
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    jobs = [(str(out), i, int(seed), tuple(views), int(captures))
+    jobs = [(str(out), i, int(seed), tuple(views), int(captures), str(side_cameras))
             for i in range(start, start + n_fingers)]
     # keep the fingers written by earlier runs in the manifest while this run adds its own
     rows = [r for r in _rows_on_disk(out, start)

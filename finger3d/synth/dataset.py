@@ -42,6 +42,10 @@ class SynthConfig:
     pitch_sd_deg: float = 5.0
     roll_sd_deg: float = 4.0                       # finger roll jitter, shared by the views
     side_roll_deg: float = 45.0                    # rig angle of the side cameras
+    side_cameras: str = "rig"                      # "rig": the side cameras turn about the rig's
+                                                   # axis, so a pitched finger leans in their
+                                                   # pictures (a real rig); "finger": about the
+                                                   # finger's own pitched axis (before 24 Dec)
     ppi_range: tuple[float, float] = (600.0, 900.0)
     distance_range_mm: tuple[float, float] = (70.0, 120.0)
     contact_shape: tuple[int, int] = (480, 400)
@@ -132,6 +136,8 @@ def generate_finger(seed: int, views=("front", "left", "right"), captures: int =
                     contact: int = 1, config: SynthConfig = SynthConfig(),
                     finger: int = 0) -> FingerSample:
     """Generate one finger with ``captures`` x ``views`` photos and ``contact`` impressions."""
+    if config.side_cameras not in ("rig", "finger"):
+        raise ValueError(f"side_cameras must be 'rig' or 'finger', not {config.side_cameras!r}")
     for v in views:
         if v not in VIEW_ROLLS_DEG:
             raise ValueError(f"unknown view {v!r}; expected one of {tuple(VIEW_ROLLS_DEG)}")
@@ -175,9 +181,10 @@ def generate_finger(seed: int, views=("front", "left", "right"), captures: int =
         a_pad, b_pad = shape.axes(np.array(shape.pad_centre_p))
         per_view: dict[str, Capture] = {}
         for view in views:
-            pose = place_finger(camera, axis_pt, yaw, roll0 + config.side_roll_deg / 45.0 *
-                                VIEW_ROLLS_DEG[view], pitch, config.tip_direction, target,
-                                distance + float(b_pad))
+            turn = config.side_roll_deg / 45.0 * VIEW_ROLLS_DEG[view]
+            pose = place_finger(camera, axis_pt, yaw, roll0 + turn, pitch, config.tip_direction,
+                                target, distance + float(b_pad),
+                                rig_deg=turn if config.side_cameras == "rig" else 0.0)
             imaging = random_imaging(rng, config.imaging_profile)
             meta = {**base_meta, "capture": k, "view": view, "distance_mm": float(distance)}
             image, truth = render_capture(shape, tables, texture, camera, pose, imaging, rng, meta)
