@@ -339,14 +339,19 @@ def view_tilt(pitch: float, phi: float) -> float:
 
 
 def pitch_from_axes(yaws_deg: Sequence[float], angles_deg: Sequence[float],
-                    min_side_deg: float = 15.0) -> float:
+                    min_side_deg: float = 15.0, max_disagreement_deg: float = 12.0) -> float:
     """The finger's pitch (deg, the synthetic pose's sign) from how its axis leans in the side
     views. A camera ``phi`` round the rig's axis sees a finger pitched by p lean by
     atan(sin(phi) tan(p)) against the front camera's picture, to the left in one side view and
     to the right in the other; each side gives p from its yaw difference to the front
     (``yaws_deg``: every view's axis direction in its photo, deg CCW, the front first) and the
     sides are averaged, which cancels the front's own axis error when they lie on both sides.
-    Views within ``min_side_deg`` of the front are not used; 0 when no side view is left."""
+    Views within ``min_side_deg`` of the front are not used; 0 when no side view is left, and
+    when two sides disagree by more than ``max_disagreement_deg``. On the 12 fingers of
+    ``data-cache/fusion12-rig`` (docs/fusion.md) they disagree by up to 7.6 deg, mostly by
+    the front's own axis error, which the mean cancels; the mean is within 2 deg of the truth.
+    A side view whose silhouette took in a bright patch of background leant 19 deg (21 deg of
+    disagreement): that is not a pitch."""
     front = float(yaws_deg[0])
     out = []
     for yaw, ang in zip(yaws_deg[1:], angles_deg[1:]):
@@ -354,7 +359,9 @@ def pitch_from_axes(yaws_deg: Sequence[float], angles_deg: Sequence[float],
             continue
         lean = (float(yaw) - front + 45.0) % 90.0 - 45.0      # photos may be turned by 90 deg
         out.append(-np.degrees(np.arctan(np.tan(np.radians(lean)) / np.sin(np.radians(ang)))))
-    return float(np.mean(out)) if out else 0.0
+    if not out or max(out) - min(out) > max_disagreement_deg:
+        return 0.0
+    return float(np.mean(out))
 
 
 def _project(X, Z, row, phi: float, reg, geo: ViewGeometry, pitch: float = 0.0):

@@ -58,3 +58,19 @@ def test_summarise_gives_median_and_spread():
 def test_photo_without_a_finger_is_refused():
     with pytest.raises(ValueError):
         photo_statistics(np.zeros((300, 300), np.float32), PPI)
+
+
+def test_rim_figures_tell_a_sharp_edge_from_a_dim_rim():
+    """A step edge rises within a few hundredths of a mm, where the segmentation (blurred, so
+    ~0.14 mm wide) puts it; skin that darkens over its last 1.2 mm towards the background (a
+    plain Lambertian rim) is cut inside by the segmentation, and its rise starts outside it."""
+    sharp = photo_statistics(_finger_photo(amplitude=0.0), PPI, "up")
+    assert -0.25 < sharp.rim_offset_mm < 0.0 and sharp.rim_rise_mm < 0.1
+    img = _finger_photo(amplitude=0.0)
+    inside = img > 0.3
+    import cv2
+
+    depth_mm = cv2.distanceTransform(inside.astype(np.uint8), cv2.DIST_L2, 5) * PX_MM
+    dim = np.where(inside, 0.05 + (img - 0.05) * np.clip(depth_mm / 1.2, 0, 1), img).astype(np.float32)
+    rim = photo_statistics(dim, PPI, "up")
+    assert rim.rim_offset_mm > sharp.rim_offset_mm + 0.25 and rim.rim_rise_mm > 0.3

@@ -262,3 +262,17 @@ def test_pitch_read_off_how_the_finger_leans_in_the_side_views(cameras):
         assert abs(mv.pitch_deg - true_pitch) < 2.5
     else:
         assert abs(mv.pitch_deg) < 2.5
+
+
+def test_pitch_from_axes_cancels_the_front_axis_error_and_distrusts_disagreeing_sides():
+    from finger3d.fusion import pitch_from_axes
+
+    pitch, front_error = 6.0, 1.5                       # deg
+    lean = lambda ang: np.degrees(np.arctan(-np.sin(np.radians(ang)) * np.tan(np.radians(pitch))))
+    # photos with the tip to the left (yaw ~90 deg), one side camera turned by 90 deg
+    yaws = [90.0 + front_error, 90.0 + lean(45.0), 180.0 + lean(-45.0)]
+    assert pitch_from_axes(yaws, [0.0, 45.0, -45.0]) == pytest.approx(pitch, abs=0.05)   # to first order
+    assert pitch_from_axes([90.0, *yaws[1:]], [0.0, 45.0, -45.0]) == pytest.approx(pitch, abs=1e-9)
+    assert pitch_from_axes([90.0, 90.0 + lean(45.0) + 12.0, 90.0 + lean(-45.0)],
+                           [0.0, 45.0, -45.0]) == 0.0       # one side's axis is 12 deg off
+    assert pitch_from_axes([90.0, 100.0], [0.0, 5.0]) == 0.0  # no side view

@@ -30,6 +30,13 @@ Figures (:class:`PhotoStatistics`; grey levels are the photo's own, in [0, 1]):
 - ``background_noise``: sd of the photo's background (outside the silhouette dilated by 2 mm,
   input px) after removing a 2 px Gaussian mean: the sensor noise where nothing is in view;
 - ``width_profile_mm``: finger width (mm) at ``PROFILE_MM`` mm behind the tip (the silhouette).
+- ``rim_rise_mm`` and ``rim_offset_mm``: how the grey rises from the background onto the skin at
+  the finger's sides. Across both edges of every pad row, the grey from 1.5 mm outside to 2.5 mm
+  inside the silhouette is scaled to 0 (background, 0.75-1.5 mm outside) and 1 (skin,
+  1.5-2.5 mm inside) and averaged. ``rim_offset_mm``: how far outside the silhouette's edge
+  it first reaches 5% (where the skin begins; positive: the segmentation stops inside a dim
+  rim). ``rim_rise_mm``: from there to its 40% point (a sharp edge rises in a fraction of a
+  mm; the skin's own shading makes the rest of the rise). NaN without a populated pad.
 
 >>> stats = photo_statistics(image, input_ppi=860.0)        # doctest: +SKIP
 >>> round(stats.ridge_contrast, 3), round(stats.ridge_period_mm, 2)   # doctest: +SKIP
@@ -74,6 +81,8 @@ class PhotoStatistics:
     low_fraction: float
     background_noise: float
     width_profile_mm: np.ndarray
+    rim_rise_mm: float
+    rim_offset_mm: float
     spectrum_cpmm: np.ndarray
     spectrum_power: np.ndarray
 
@@ -145,6 +154,51 @@ def _background_noise(image: np.ndarray, registration, margin_mm: float = 2.0) -
     return float(np.std(residual[far]))
 
 
+RIM_OUT_MM, RIM_IN_MM = 1.5, 2.5
+
+
+def rim_profile(img: np.ndarray, sil: np.ndarray, rows: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets in mm, + into the finger; mean grey profile scaled 0 to 1) across the left and
+    right silhouette edges of ``rows`` (bool per row of the common frame), see the module
+    docstring. The profile is NaN where no row contributes."""
+    offsets = np.arange(-RIM_OUT_MM, RIM_IN_MM + 1e-9, PIXEL_MM)
+    use = rows & sil.any(1)
+    if not use.any():
+        return offsets, np.full(offsets.shape, np.nan)
+    ys = np.flatnonzero(use)
+    left = sil[ys].argmax(1)
+    right = sil.shape[1] - 1 - sil[ys, ::-1].argmax(1)
+    step = offsets / PIXEL_MM
+    cols = np.concatenate([left[:, None] + step[None], right[:, None] - step[None]])   # (2R, K)
+    yy = np.concatenate([ys, ys])[:, None]
+    inside = (cols >= 0) & (cols <= sil.shape[1] - 1)
+    grey = cv2.remap(np.ascontiguousarray(img, np.float32), np.clip(cols, 0, sil.shape[1] - 1)
+                     .astype(np.float32), np.broadcast_to(yy, cols.shape).astype(np.float32),
+                     cv2.INTER_LINEAR)
+    grey = np.where(inside, grey, np.nan)
+    bg = np.nanmean(np.where((offsets <= -0.75)[None], grey, np.nan), 1)
+    skin = np.nanmean(np.where((offsets >= 1.5)[None], grey, np.nan), 1)
+    span = skin - bg
+    ok = np.isfinite(span) & (span > 0.02) & inside.all(1)
+    if not ok.any():
+        return offsets, np.full(offsets.shape, np.nan)
+    return offsets, np.mean((grey[ok] - bg[ok, None]) / span[ok, None], 0)
+
+
+def _crossing(offsets: np.ndarray, profile: np.ndarray, level: float) -> float:
+    """First offset (mm, from outside) where ``profile`` reaches ``level`` (linear between
+    samples); NaN if it never does."""
+    above = np.flatnonzero(profile >= level)
+    if above.size == 0 or not np.isfinite(profile).all():
+        return float("nan")
+    k = int(above[0])
+    if k == 0:
+        return float(offsets[0])
+    f = (level - profile[k - 1]) / max(profile[k] - profile[k - 1], 1e-9)
+    return float(offsets[k - 1] + f * (offsets[k] - offsets[k - 1]))
+
+
 def photo_statistics(image: np.ndarray, input_ppi: float, tip_direction: str = "auto",
                      name: str = "") -> PhotoStatistics:
     """The figures of one photo (grey, any dtype) taken at ``input_ppi`` px per inch on the finger."""
@@ -205,17 +259,24 @@ def photo_statistics(image: np.ndarray, input_ppi: float, tip_direction: str = "
 
     profile = np.array([width_px[min(int(round(TIP_ROW + d * mm)), img.shape[0] - 1)] * PIXEL_MM
                         for d in PROFILE_MM])
+    pad_rows = (np.arange(img.shape[0]) >= TIP_ROW + PAD_MM[0] * mm) & \
+        (np.arange(img.shape[0]) <= TIP_ROW + PAD_MM[1] * mm)
+    offsets, rim = rim_profile(reg.image, reg.mask, pad_rows)
+    foot = _crossing(offsets, rim, 0.05)
+    rim_rise, rim_offset = _crossing(offsets, rim, 0.4) - foot, -foot
     return PhotoStatistics(
         name=name, input_ppi=float(input_ppi), grey_mean=float(vals.mean()), grey_sd=float(vals.std()),
         grey_percentiles=tuple(float(v) for v in np.percentile(vals, (5, 50, 95))), histogram=hist,
         ridge_contrast=ridge_contrast, contrast_by_angle=by_angle, contrast_falloff=falloff,
         shading=shading, specular_fraction=specular, ridge_period_mm=period, detail_fraction=detail,
         low_fraction=low, background_noise=_background_noise(grey, reg), width_profile_mm=profile,
+        rim_rise_mm=float(rim_rise), rim_offset_mm=float(rim_offset),
         spectrum_cpmm=freq, spectrum_power=power)
 
 
 SCALARS = ("grey_mean", "grey_sd", "ridge_contrast", "contrast_falloff", "shading", "specular_fraction",
-           "ridge_period_mm", "detail_fraction", "low_fraction", "background_noise")
+           "ridge_period_mm", "detail_fraction", "low_fraction", "background_noise", "rim_rise_mm",
+           "rim_offset_mm")
 
 
 def summarise(stats: list[PhotoStatistics]) -> dict[str, tuple[float, float, float]]:

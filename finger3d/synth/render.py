@@ -52,6 +52,9 @@ class Imaging:
     read_noise: float
     shot_noise: float                # variance per unit intensity
     exposure: float
+    wrap: float = 0.0                # diffuse light wrapped past the terminator, (n.l + w) / (1 + w):
+                                     # light scattered under the skin keeps its sides lit up to the
+                                     # silhouette (0: plain Lambertian, dim rims)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -69,7 +72,9 @@ def random_imaging(rng_or_seed, profile: str = "default") -> Imaging:
     ``profile`` "ds1" draws the same random numbers as "default" (so the two sets share every
     other parameter) and maps them to ds1-like ranges: ridge contrast 0.07-0.17 instead of
     0.25-0.55, read noise 0.001-0.004 instead of 0.004-0.015, shot noise 0.0001-0.0006 instead
-    of 0.0005-0.003."""
+    of 0.0005-0.003, and a light wrap of 0.5-1.0 (from the diffuse draw) instead of 0, so that
+    the skin stays lit up to the silhouette as in the rig's photos (``rim_offset_mm`` of
+    :mod:`finger3d.evaluation.domain`; docs/synth.md)."""
     if profile not in IMAGING_PROFILES:
         raise ValueError(f"unknown imaging profile {profile!r} (one of {IMAGING_PROFILES})")
     rng = as_rng(rng_or_seed)
@@ -95,7 +100,8 @@ def random_imaging(rng_or_seed, profile: str = "default") -> Imaging:
     if profile == "ds1":
         imaging = replace(imaging, ridge_contrast=0.07 + (imaging.ridge_contrast - 0.25) / 0.30 * 0.10,
                           read_noise=0.001 + (imaging.read_noise - 0.004) / 0.011 * 0.003,
-                          shot_noise=0.0001 + (imaging.shot_noise - 0.0005) / 0.0025 * 0.0005)
+                          shot_noise=0.0001 + (imaging.shot_noise - 0.0005) / 0.0025 * 0.0005,
+                          wrap=0.5 + (imaging.diffuse - 0.7) / 0.25 * 0.5)
     return imaging
 
 
@@ -462,7 +468,10 @@ def render_capture(shape: FingerShape, tables: ArcLengthTables, texture: MasterT
         dist = np.sqrt(np.sum(vec * vec, axis=0))
         l_dir = vec / dist
         att = np.square(np.float32(z_pad) / dist)
-        diffuse += att * np.maximum(np.sum(n32 * l_dir, axis=0), 0.0)
+        cos_l = np.sum(n32 * l_dir, axis=0)
+        if imaging.wrap > 0:
+            cos_l = (cos_l + np.float32(imaging.wrap)) / np.float32(1.0 + imaging.wrap)
+        diffuse += att * np.maximum(cos_l, 0.0)
         half = l_dir + view
         half /= np.sqrt(np.sum(half * half, axis=0))
         spec += att * np.maximum(np.sum(n32 * half, axis=0), 0.0) ** np.float32(imaging.shininess)
