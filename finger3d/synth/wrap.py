@@ -94,6 +94,7 @@ def render_wrapped_print(print_u8: np.ndarray, seed: int, print_ppi: float = PRI
                         float(rng.uniform(-config.yaw_jitter_deg, config.yaw_jitter_deg)),
                         VIEW_ROLLS_DEG[view] + float(rng.normal(0, config.roll_sd_deg)),
                         float(np.clip(rng.normal(0, config.pitch_sd_deg), -12, 12)),
-                        config.tip_direction, target, distance + float(b_pad))
+                        config.tip_direction, target, distance + float(b_pad),
+                        rig_deg=VIEW_ROLLS_DEG[view] if config.side_cameras == "rig" else 0.0)
     image, _ = render_capture(shape, tables, texture, camera, pose, random_imaging(rng), rng)
     return image
