@@ -96,6 +96,9 @@ class FusionConfig:
     # rig gives the nominal 45 deg (silhouettes do not fix the magnitude); the side views'
     # ridges line up with the front's at 52 (genuine score vs the device print, docs/fusion.md)
     side_angle_deg: float | None = 52.0
+    # refits of the cross-sections with the silhouettes corrected for the cameras' perspective
+    # (:func:`orthographic_silhouettes`; only views with a distance; 0: as measured)
+    perspective_silhouette_passes: int = 2
     # the finger's pitch against the rig's axis (deg, the synthetic pose's sign: - = tip away
     # from the cameras): a number, "axes" (from how the finger leans in the side views,
     # :func:`pitch_from_axes`) or "texture" (the best agreement of the views' textures)
@@ -364,6 +367,42 @@ def pitch_from_axes(yaws_deg: Sequence[float], angles_deg: Sequence[float],
     return float(np.mean(out))
 
 
+def orthographic_silhouettes(half: np.ndarray, centre: np.ndarray, regs, geos, a, b, c_x, c_z
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """The silhouettes' half-widths and centres (V, H) mm as orthographic cameras would have
+    measured them, given the current per-row ellipses (a, b, c_x, c_z, front frame, mm).
+
+    A view at phi sees the ellipse's limbs where its viewing direction is tangent to it. Unless
+    the cross-section is round and seen head-on, the two limbs lie at different depths z
+    (+-1.5 mm for a 6.8 x 5.3 mm section seen at 45 deg), and a camera D mm away magnifies
+    each by D / (D + z) about its principal point. The nearer limb moves out more than the far
+    one moves in, so the silhouette's middle moves towards it by about h z / D (~0.1 mm at
+    100 mm). Fitted as it is, that shift ends up in c_z, and the projection then counts the
+    perspective a second time: the side views' textures land ~0.1 mm too far out. This removes
+    the shift from the measurements (to first order in z / D; views without a distance are
+    left as they are)."""
+    half, centre = half.copy(), centre.copy()
+    for k, (reg, g) in enumerate(zip(regs, geos)):
+        cp = _principal_point(reg, g)
+        if cp is None:
+            continue
+        phi = np.radians(g.angle_deg)
+        ca, sa = np.cos(phi), np.sin(phi)
+        theta = np.arctan2(-a * ca, b * sa)            # tangent parallel to the view direction
+        limbs = []
+        for th in (theta, theta + np.pi):
+            X, Z = c_x + a * np.sin(th), c_z - b * np.cos(th)
+            limbs.append((ca * X + sa * Z, -sa * X + ca * Z))
+        (t0, z0), (t1, z1) = limbs
+        q = (cp[0] - reg.axis_col) * reg.pixel_mm       # principal point, mm across from the axis
+        d0 = (t0 - q) * (g.distance_mm / (g.distance_mm + z0) - 1.0)
+        d1 = (t1 - q) * (g.distance_mm / (g.distance_mm + z1) - 1.0)
+        right = t0 >= t1
+        centre[k] -= 0.5 * (d0 + d1)
+        half[k] -= 0.5 * np.where(right, d0 - d1, d1 - d0)
+    return half, centre
+
+
 def _project(X, Z, row, phi: float, reg, geo: ViewGeometry, pitch: float = 0.0):
     """Common-frame (col, row, depth z mm from the axis) of points of the cross-sections (X, Z
     front-frame mm of model row ``row``) in view ``phi``. ``pitch`` (rad; the synthetic
@@ -585,6 +624,9 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
     prof = row_profiles(regs)
     angles = [g.angle_deg for g in geos]
     a, b, c_x, c_z = fit_ellipses(prof.half, prof.centre, angles)
+    for _ in range(config.perspective_silhouette_passes):
+        half, centre = orthographic_silhouettes(prof.half, prof.centre, regs, geos, a, b, c_x, c_z)
+        a, b, c_x, c_z = fit_ellipses(half, centre, angles)
     a, b, c_x, c_z = (np.where(prof.valid, p, np.nan) for p in (a, b, c_x, c_z))
     pitch = 0.0 if isinstance(pitch_deg, str) else np.radians(float(pitch_deg))
     finger = rolled_finger(a, b, c_x, c_z, PIXEL_MM)

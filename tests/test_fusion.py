@@ -276,3 +276,36 @@ def test_pitch_from_axes_cancels_the_front_axis_error_and_distrusts_disagreeing_
     assert pitch_from_axes([90.0, 90.0 + lean(45.0) + 12.0, 90.0 + lean(-45.0)],
                            [0.0, 45.0, -45.0]) == 0.0       # one side's axis is 12 deg off
     assert pitch_from_axes([90.0, 100.0], [0.0, 5.0]) == 0.0  # no side view
+
+
+def test_silhouettes_corrected_for_perspective_give_the_orthographic_ones():
+    """A 6.8 x 5.3 mm cross-section seen from 45 deg by a camera 90 mm away: its limbs lie
+    +-1.5 mm deep, so perspective moves the silhouette's middle by ~0.1 mm. The correction
+    brings the middle and the half-width back to the orthographic ones (brute force over the
+    section's points, through the same pinhole)."""
+    from types import SimpleNamespace
+
+    from finger3d.fusion import orthographic_silhouettes
+
+    a, b, phi, dist, q = 6.8, 5.3, np.radians(45.0), 90.0, 2.0   # q: principal point, mm across
+    theta = np.linspace(-np.pi, np.pi, 200001)
+    X, Z = a * np.sin(theta), -b * np.cos(theta)
+    t, z = np.cos(phi) * X + np.sin(phi) * Z, -np.sin(phi) * X + np.cos(phi) * Z
+    seen = q + (t - q) * dist / (dist + z)                        # mm across, at the axis' scale
+    half = np.array([[0.5 * (seen.max() - seen.min())]])
+    centre = np.array([[0.5 * (seen.max() + seen.min())]])
+    ortho_half = np.hypot(a * np.cos(phi), b * np.sin(phi))
+    assert abs(centre[0, 0]) > 0.08                              # what perspective does
+    px = 0.05
+    reg = SimpleNamespace(axis_col=100.0, pixel_mm=px, input_shape=(201, 2 * (100 + q / px) + 1),
+                          to_common=np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+    geo = ViewGeometry("side", 45.0, 500.0, "up", dist)
+    h, c = orthographic_silhouettes(half, centre, [reg], [geo], np.array([a]), np.array([b]),
+                                    np.array([0.0]), np.array([0.0]))
+    # the middle to first order in z / D; the half-width keeps the second-order term
+    # h (h / D)^2 / 2 = 0.014 mm of rays tangent nearer the camera than the orthographic limbs
+    assert abs(c[0, 0]) < 0.01 and abs(h[0, 0] - ortho_half) < 0.02
+    geo_ortho = ViewGeometry("side", 45.0, 500.0, "up", None)   # no distance: left as measured
+    h, c = orthographic_silhouettes(half, centre, [reg], [geo_ortho], np.array([a]), np.array([b]),
+                                    np.array([0.0]), np.array([0.0]))
+    assert c[0, 0] == centre[0, 0] and h[0, 0] == half[0, 0]
