@@ -9,7 +9,9 @@ front and two sides about 45 deg apart, taken at the same instant) and
 2. checks each view for ridges (:func:`finger3d.quality.assess_ridges`): a view that fails is
    reported in ``skipped`` and left out (the front and at least one side must remain);
 3. fits one elliptic cross-section per row from the silhouettes (paper Algorithm 1 for the
-   rig's angles, :func:`finger3d.surface.multiview.fit_ellipses`) — the 3D finger, in mm;
+   rig's angles, :func:`finger3d.surface.multiview.fit_ellipses`), the silhouettes first
+   corrected for the cameras' perspective where the geometry gives their distance
+   (:func:`orthographic_silhouettes`) — the 3D finger, in mm;
 4. lays the rolled print out in arc-length coordinates (:mod:`finger3d.surface.rolled`, 500 ppi),
    finds for every print pixel its skin point and, in every view that sees it, the photo pixel;
 5. blends the views' locally normalised textures with weights that grow with how head-on the
