@@ -590,18 +590,19 @@ def reconstruct_views(images, rig="ds1", geometry: Sequence[ViewGeometry] | None
     # 1-2: register and check every view
     t = time.perf_counter()
     regs, geos, skipped, qualities = [], [], {}, {}
-    for img, g in zip(photos, geometry):
+    for img, g, src in zip(photos, geometry, sources):
+        where = f"{src}: " if src else ""
         try:
             reg = register_view(img, g.input_ppi, g.tip_direction, PIXEL_MM, name=g.name)
         except NoFingerError as exc:
-            skipped[g.name] = f"no finger found ({exc})"
+            skipped[g.name] = f"{where}no finger found ({exc})"
             continue
         enhanced = _enhance(reg.image, reg.mask)
         if config.check_fingers:
             q = assess_ridges(enhanced, reg.mask, 0.5 / PIXEL_MM)
             qualities[g.name] = q.to_dict()
             if not q.finger:
-                skipped[g.name] = f"failed the finger check ({q.reason})"
+                skipped[g.name] = f"{where}failed the finger check ({q.reason})"
                 continue
         reg.image = enhanced
         regs.append(reg)

@@ -310,6 +310,19 @@ def segment_finger(image: np.ndarray, config: PreprocessConfig,
     return mask.astype(bool), (1.0 - thr if flipped else thr)
 
 
+def check_finger_region(mask: np.ndarray, threshold: float, config: PreprocessConfig) -> None:
+    """Raise NoFingerError unless ``mask`` (``segment_finger``'s, found at grey ``threshold``)
+    is a finger-sized region with background around it."""
+    h, w = mask.shape
+    area = int(np.count_nonzero(mask))
+    if area < config.min_finger_area_fraction * h * w or area < 32 * 32:
+        raise NoFingerError(f"no finger-sized region found (largest region {area} px of {h * w}, "
+                            f"threshold {threshold:.3f})")
+    if area > 0.995 * h * w:
+        raise NoFingerError("segmentation found no background (the threshold "
+                            f"{threshold:.3f} keeps the whole image); no finger outline")
+
+
 # --------------------------------------------------------------------------------------------
 # axis, yaw and tip
 # --------------------------------------------------------------------------------------------
@@ -666,13 +679,7 @@ def preprocess(image: np.ndarray, config: PreprocessConfig | None = None,
             small_cfg = cfg
         grey_full = _segmentation_grey(img, cfg)
         mask, thr = segment_finger(img, cfg, grey_full)
-    area = int(np.count_nonzero(mask))
-    if area < cfg.min_finger_area_fraction * h * w or area < 32 * 32:
-        raise NoFingerError(f"no finger-sized region found (largest region {area} px of {h * w}, "
-                            f"threshold {thr:.3f})")
-    if area > 0.995 * h * w:
-        raise NoFingerError("segmentation found no background (the threshold "
-                            f"{thr:.3f} keeps the whole image); no finger outline")
+    check_finger_region(mask, thr, cfg)
     t1 = time.perf_counter()
     timings["segment"] = t1 - t0
 

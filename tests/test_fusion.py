@@ -231,6 +231,21 @@ def test_cli_fuse_refuses_a_pitch_that_is_not_one(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_fuse_refuses_a_blank_front_view_naming_its_file(tmp_path, capsys):
+    """A view that shows no finger (uniform grey) is left out with its file named; without the
+    front there is no model: a one-line error, a non-zero exit, nothing written."""
+    import cv2
+
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((512, 640), 128, np.uint8))
+    photos = [str(blank)] + [str(DS1 / f"1_3_1_{v}.png") for v in (1, 2)]
+    code = main(["fuse", *photos, "--out", str(tmp_path / "o"), "--no-mesh", "--no-nfiq2"])
+    errors = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]
+    assert code != 0 and len(errors) == 1
+    assert "front view" in errors[0] and str(blank) in errors[0] and "Traceback" not in errors[0]
+    assert not (tmp_path / "o").exists()
+
+
 def test_view_tilt_is_the_pitch_towards_each_camera():
     from finger3d.fusion import view_tilt
 

@@ -17,6 +17,26 @@ def test_synthetic_fusion_refuses_a_set_without_three_views():
         synthetic_fusion(one_view)
 
 
+def test_synthetic_fusion_leaves_out_a_finger_it_cannot_fuse(tmp_path):
+    """A finger whose front view shows no finger is named among the skipped, with the reason,
+    and the figures are over the others (here the bundled samples, one front blanked)."""
+    import shutil
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    root = Path(__file__).resolve().parents[1] / "assets" / "samples"
+    shutil.copytree(root, tmp_path / "s")
+    front = tmp_path / "s" / "finger00001_c0_front.png"
+    cv2.imwrite(str(front), np.full(cv2.imread(str(front), cv2.IMREAD_GRAYSCALE).shape, 128, np.uint8))
+    result = synthetic_fusion(P.load_manifest(tmp_path / "s"), oracle=False)
+    assert set(result.skipped) == {"1"} and "front" in result.skipped["1"]
+    assert result.fingers == 2 and len(result.per_finger_mm) == 2
+    assert result.position_error_mm < 1.0
+    assert "finger 1 left out" in result.markdown() and result.to_dict()["skipped"] == result.skipped
+
+
 @pytest.mark.slow
 def test_report_fusion_section_scores_ds1_and_a_synthetic_set(tmp_path):
     """Only the fusion section: the shipped half-size ds1 fingers and one synthetic finger.

@@ -12,7 +12,7 @@
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import cv2
@@ -251,7 +251,8 @@ class SyntheticFusion:
     position_error_mm / similarity_mm: medians over the fingers of :func:`position_error`'s RMS
     (rigid / similarity fit). cl_c: {print: MatchFigure} of the fused print, the oracle's
     single-view front unwarp (true shape, ellipsoidal) and the exact unwarp of the front (truth
-    uv), each against every finger's contact print."""
+    uv), each against every finger's contact print. skipped: {finger: why} of the fingers the
+    fusion refused (e.g. a front view without ridges); the figures are over the others."""
 
     fingers: int
     position_error_mm: float
@@ -259,12 +260,13 @@ class SyntheticFusion:
     per_finger_mm: list[float]
     cl_c: dict[str, MatchFigure]
     cpu_s_per_capture: float
+    skipped: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"fingers": self.fingers, "position_error_rms_mm": self.position_error_mm,
                 "position_error_rms_similarity_mm": self.similarity_mm,
                 "per_finger_rms_mm": self.per_finger_mm, "cpu_s_per_capture": self.cpu_s_per_capture,
-                "cl_c": {k: v.to_dict() for k, v in self.cl_c.items()}}
+                "cl_c": {k: v.to_dict() for k, v in self.cl_c.items()}, "skipped": self.skipped}
 
     def markdown(self) -> str:
         lines = ["| | value |", "|---|---|",
@@ -275,6 +277,7 @@ class SyntheticFusion:
         lines += [f"| CL-C, {names.get(k, k)} vs contact print | median genuine {m.median_genuine:.1f}, "
                   f"EER {_eer_text(m)} |" for k, m in self.cl_c.items()]
         lines.append(f"| CPU per three-view capture | {self.cpu_s_per_capture:.2f} s |")
+        lines += [f"| finger {f} left out | {why} |" for f, why in sorted(self.skipped.items())]
         return "\n".join(lines)
 
 
@@ -285,6 +288,7 @@ def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right"
     fused with ``config`` (a :class:`finger3d.fusion.FusionConfig`; None: the default)."""
     import time
 
+    from ..errors import NoFingerError
     from ..fusion import FusionConfig
     from . import matching
     from .verification import OracleSource, TruthUvSource, contact_print, load_truth
@@ -300,15 +304,20 @@ def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right"
         from ..errors import ConfigError
         raise ConfigError(f"no finger with views {', '.join(views)} (capture 0) and a contact print")
     refs, prints, errs, sim, cpu = {}, {"fused": {}, "oracle": {}, "exact": {}}, [], [], []
+    skipped: dict[str, str] = {}
     for f in fingers:
         d = by_finger[f]
-        c = contact_print(d["contact"])
-        refs[f] = matching.extract(c.image, mask=c.mask)
         truths = [load_truth(d[v].truth) for v in views]
         t = time.process_time()
-        mv = _silent_fusion([d[v].image for v in views], geometry=synthetic_geometry(truths, views),
-                            config=config or FusionConfig())
+        try:
+            mv = _silent_fusion([d[v].image for v in views], geometry=synthetic_geometry(truths, views),
+                                config=config or FusionConfig())
+        except NoFingerError as exc:
+            skipped[f] = str(exc)
+            continue
         cpu.append(time.process_time() - t)
+        c = contact_print(d["contact"])
+        refs[f] = matching.extract(c.image, mask=c.mask)
         pe = position_error(mv, truths)
         errs.append(pe.rms_mm)
         sim.append(pe.rms_similarity_mm)
@@ -319,6 +328,8 @@ def synthetic_fusion(samples: Sequence, views: Sequence[str] = ("front", "right"
             prints["oracle"][f] = matching.extract(o.image, mask=o.mask)
         x = TruthUvSource()(front, ["exact"])["exact"]
         prints["exact"][f] = matching.extract(x.image, mask=x.mask)
-    return SyntheticFusion(len(fingers), float(np.median(errs)), float(np.median(sim)), errs,
+    if not errs:
+        raise NoFingerError(f"no finger could be fused: {skipped}")
+    return SyntheticFusion(len(errs), float(np.median(errs)), float(np.median(sim)), errs,
                            {k: match_figure(t, refs) for k, t in prints.items() if t},
-                           float(np.median(cpu)))
+                           float(np.median(cpu)), skipped)

@@ -120,7 +120,8 @@ def register_view(image: np.ndarray, input_ppi: float, tip_direction: str = "aut
 
     from ..config import PreprocessConfig
     from ..io import load_image
-    from ..preprocess import _segmentation_grey, finger_axis, segment_finger, segmentation_blur_sigma
+    from ..preprocess import (_segmentation_grey, check_finger_region, finger_axis, segment_finger,
+                              segmentation_blur_sigma)
 
     img = np.asarray(load_image(image)[0], np.float32)      # grey float32 [0, 1]
     f = (MM_PER_INCH / float(input_ppi)) / float(pixel_mm)      # common px per input px
@@ -132,7 +133,8 @@ def register_view(image: np.ndarray, input_ppi: float, tip_direction: str = "aut
     cfg = PreprocessConfig(tip_direction=tip_direction)          # type: ignore[arg-type]
     cfg = dataclasses.replace(cfg, smoothing_sigma_px=segmentation_blur_sigma(small, cfg))
     grey = _segmentation_grey(small, cfg)
-    mask_s, _ = segment_finger(small, cfg, grey)
+    mask_s, threshold = segment_finger(small, cfg, grey)
+    check_finger_region(mask_s, threshold, cfg)
     axis = finger_axis(mask_s, cfg, grey)
     rows, cols = int(round(frame_mm[0] / pixel_mm)), int(round(frame_mm[1] / pixel_mm))
     axis_col = 0.5 * (cols - 1)
