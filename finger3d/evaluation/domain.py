@@ -48,6 +48,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from ..errors import NoFingerError
 from ..surface.multiview import TIP_ROW, register_view
 
 __all__ = ["PhotoStatistics", "photo_statistics", "ANGLE_BINS_DEG", "PROFILE_MM", "summarise"]
@@ -207,8 +208,8 @@ def photo_statistics(image: np.ndarray, input_ppi: float, tip_direction: str = "
     grey = np.asarray(load_image(image)[0], np.float32)
     try:
         reg = register_view(grey, input_ppi, tip_direction, pixel_mm=PIXEL_MM, frame_mm=FRAME_MM, name=name)
-    except (ZeroDivisionError, ValueError) as exc:      # no silhouette to register
-        raise ValueError(f"{name or 'photo'}: no finger found to measure ({type(exc).__name__})") from exc
+    except (NoFingerError, ValueError) as exc:      # no silhouette to register
+        raise ValueError(f"{name or 'photo'}: no finger found to measure ({exc})") from exc
     img, sil = reg.image, reg.mask & reg.inside
     mm = 1.0 / PIXEL_MM                                  # px per mm
     rows = np.arange(img.shape[0])[:, None]
