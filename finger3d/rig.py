@@ -18,6 +18,10 @@ regular expression whose ``view`` group reads the view's name or index from a fi
 An optional ``geometry`` block (kept as a dict, :attr:`Rig.geometry`) records the cameras'
 angles about the finger axis (``angles_deg`` per view name) as measured by
 ``tools/ds1_sfs_labels.py --geometry`` (finger3d.surface.multiview).
+An optional ``network`` block, ``{"weights": "gradnet-ds1.pt"}``, names the gradient network made
+for this rig's photos: a bare file name is looked up in ``assets/weights/``, any other relative
+path is taken from the profile's folder. The pipeline runs it for the rig's photos unless the
+config names weights of its own (:meth:`Rig.config_for`).
 
 A photo of another size with the same aspect ratio (or turned a quarter turn) is taken as
 resized (its ppi scaled by the size ratio: the shipped half-size ds1 copies get half the ppi);
@@ -41,6 +45,7 @@ from .errors import ConfigError, InputNotFoundError
 __all__ = ["Rig", "RigView", "RIGS_DIR", "RIG_FORMAT", "RIG_VERSION", "load_rig", "bundled_rigs"]
 
 RIGS_DIR = ASSETS_DIR / "rigs"
+WEIGHTS_DIR = ASSETS_DIR / "weights"
 RIG_FORMAT = "finger3d-rig"
 RIG_VERSION = 1
 TIP_DIRECTIONS = ("auto", "up", "down", "left", "right")
@@ -94,6 +99,8 @@ class Rig:
     # the cameras' geometry about the finger axis, as measured (finger3d.surface.multiview;
     # e.g. "angles_deg" per view name); {} when not known
     geometry: dict[str, Any] = field(default_factory=dict, compare=False)
+    # the gradient network made for this rig's photos (absolute path); None = the shipped one
+    network_weights: Path | None = None
 
     @property
     def view_names(self) -> tuple[str, ...]:
@@ -119,9 +126,13 @@ class Rig:
 
     def config_for(self, view: RigView, config: PipelineConfig | None = None,
                    image_shape: tuple[int, int] | None = None) -> PipelineConfig:
-        """``config`` with the view's physical scale, tip direction and roll filled in (a roll or
-        tip already set in ``config`` is kept)."""
+        """``config`` with the view's physical scale, tip direction and roll filled in, and the
+        rig's network when it names one (a roll, tip or weights already set in ``config`` is
+        kept)."""
         config = config or PipelineConfig()
+        if self.network_weights is not None and config.network.weights is None:
+            config = dataclasses.replace(
+                config, network=dataclasses.replace(config.network, weights=self.network_weights))
         pre = dataclasses.replace(config.preprocess, input_ppi=view.ppi_for(image_shape))
         if pre.tip_direction == "auto" and view.tip_direction != "auto" and not view.turned(image_shape):
             pre = dataclasses.replace(pre, tip_direction=view.tip_direction)
@@ -148,6 +159,9 @@ class Rig:
             out["calibration"] = self.calibration
         if self.geometry:
             out["geometry"] = self.geometry
+        if self.network_weights is not None:
+            w = self.network_weights
+            out["network"] = {"weights": w.name if w.parent == WEIGHTS_DIR else str(w)}
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -209,7 +223,27 @@ def rig_from_dict(data: Any, where: str = "<rig>") -> Rig:
     if not isinstance(geometry, dict):
         raise ConfigError(f"{where}: \"geometry\" must be an object")
     return Rig(str(data.get("name", Path(where).stem)), parsed, pattern,
-               dict(data.get("calibration") or {}), where, dict(geometry))
+               dict(data.get("calibration") or {}), where, dict(geometry),
+               _network_weights(data.get("network"), where))
+
+
+def _network_weights(block: Any, where: str) -> Path | None:
+    """The weights file a profile's ``network`` block names (see the module docstring), checked
+    to exist; None without the block."""
+    if block is None:
+        return None
+    if not isinstance(block, dict) or not isinstance(block.get("weights"), str) or not block["weights"]:
+        raise ConfigError(f"{where}: \"network\" must be an object with a \"weights\" file name")
+    name = Path(block["weights"])
+    if name.is_absolute():
+        path = name
+    elif len(name.parts) == 1:
+        path = WEIGHTS_DIR / name
+    else:
+        path = (Path(where).parent / name).resolve()
+    if not path.is_file():
+        raise ConfigError(f"{where}: the rig's network weights {path} do not exist")
+    return path
 
 
 def load_rig(name_or_path: str | Path | Rig) -> Rig:

@@ -142,6 +142,50 @@ def test_rig_roundtrip(tmp_path):
     path = rig.save(tmp_path / "copy.json")
     again = load_rig(path)
     assert again.views == rig.views and again.view_pattern == rig.view_pattern
+    assert again.network_weights == rig.network_weights
+    assert json.loads(path.read_text())["network"] == {"weights": "gradnet-ds1.pt"}
+
+
+def test_the_ds1_rig_runs_its_own_network_unless_the_config_names_one():
+    """The ds1 profile names the network fine-tuned for its photos; the pipeline runs it for the
+    rig's photos (and it changes the shape), an explicit weights file wins, photos without a rig
+    keep the shipped network."""
+    from finger3d.config import NetworkConfig
+    from finger3d.network.weights import DEFAULT_WEIGHTS
+
+    rig = load_rig("ds1")
+    assert rig.network_weights == ROOT / "assets" / "weights" / "gradnet-ds1.pt"
+    assert rig.network_weights.is_file()
+    cfg = rig.config_for(rig.view("front"))
+    assert cfg.network.weights == rig.network_weights
+    own = PipelineConfig(network=NetworkConfig(weights=DEFAULT_WEIGHTS))
+    assert rig.config_for(rig.view("front"), own).network.weights == DEFAULT_WEIGHTS
+
+    photo = DS1 / "raw" / "1_1_1_0.png"
+    with_rig = finger3d.reconstruct(photo, rig=rig)
+    generic = finger3d.reconstruct(photo, own, rig=rig)
+    assert with_rig.config.network.weights == rig.network_weights
+    assert generic.config.network.weights == DEFAULT_WEIGHTS
+    assert with_rig.prep.scale == pytest.approx(generic.prep.scale)      # same preprocessing
+    inside = with_rig.prep.mask
+    gap = np.abs(with_rig.gradient[:, inside] - generic.gradient[:, inside]).mean()
+    assert gap > 1e-3, gap                 # mm / px: the two networks give different shapes
+    assert finger3d.reconstruct(photo).config.network.weights is None
+
+
+def test_a_rig_network_that_is_not_there_is_a_clear_error(tmp_path):
+    base = load_rig("ds1").to_dict()
+    for block, message in (({"weights": ""}, "must be an object"), ("gradnet.pt", "must be an object"),
+                           ({"weights": "nope.pt"}, "nope.pt do not exist")):
+        with pytest.raises(ConfigError, match=message):
+            rig_from_dict({**base, "network": block}, "x.json")
+    # a path with folders is read from the profile's folder
+    (tmp_path / "nets").mkdir()
+    shutil.copy(ROOT / "assets" / "weights" / "gradnet-ds1.pt", tmp_path / "nets" / "mine.pt")
+    rig = rig_from_dict({**base, "network": {"weights": "nets/mine.pt"}}, str(tmp_path / "r.json"))
+    assert rig.network_weights == tmp_path / "nets" / "mine.pt"
+    again = rig_from_dict(rig.to_dict(), "elsewhere/r.json")
+    assert again.network_weights == rig.network_weights
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

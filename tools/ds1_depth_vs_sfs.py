@@ -33,7 +33,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--ridge-share-floor", type=float, default=None,
                     help="NetworkConfig.ridge_share_floor (lift the ridges before the network)")
-    ap.add_argument("--weights", type=Path, default=None, help="network weights (default: shipped)")
+    ap.add_argument("--weights", type=Path, default=None,
+                    help="network weights (default: the rig's own, assets/weights/gradnet-ds1.pt; "
+                         "without a rig the shipped gradnet.pt)")
     args = ap.parse_args(argv)
     config = PipelineConfig(network=NetworkConfig(weights=args.weights,
                                                   ridge_share_floor=args.ridge_share_floor))

@@ -89,7 +89,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
     ap.add_argument("--ridge-share-floor", type=float, default=None,
                     help="NetworkConfig.ridge_share_floor (lift the ridges before the network)")
-    ap.add_argument("--weights", type=Path, default=None, help="network weights (default: shipped)")
+    ap.add_argument("--weights", type=Path, default=None,
+                    help="network weights (default: the rig's own, assets/weights/gradnet-ds1.pt; "
+                         "without a rig the shipped gradnet.pt)")
     args = ap.parse_args(argv)
     log = lambda m: print(m, file=sys.stderr)  # noqa: E731
     t0 = time.perf_counter()

@@ -452,6 +452,10 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
 
     ok_pipe, why = pipeline_available(pcfg)
     w_info = weights_info(pcfg)   # read once, at the start: the file may be replaced during a run
+    from ..rig import load_rig
+
+    ds1_rig = load_rig("ds1")
+    rig_w_info = weights_info(ds1_rig.config_for(ds1_rig.views[0], pcfg))   # the rig may name its own
     sources: dict[str, Any] = {}
     pose_roll = V.POSE_ROLL_DEG if cfg.roll == "rig" else None
     if "pipeline" in cfg.sources:
@@ -485,6 +489,7 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
             "numbers": numbers, "checks": [dataclass_dict(c) for c in checks], "stages": clock.stages,
             "total_wall_s": total, "cpu": tot, "quiet_estimate_s": quiet, "workers": n_par,
             "config": {k: str(v) for k, v in vars(cfg).items()}, "weights": w_info,
+            "weights_ds1_rig": rig_w_info,
             "sets": sets, "versions": versions()})
         w = w_info
         md = ["# finger3d evaluation report", "", *([] if done else ["**Partial: the run is still going "
@@ -492,7 +497,9 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
               f"Command: `{cfg.command_line or 'finger3d report --out ' + str(cfg.out)}`  ",
               f"Size: {size} ({cfg.n_unsw} UNSW-like fingers, {cfg.n_cl2c} CL2C-like fingers, "
               f"{n_par or 'no'} Dask workers)  ",
-              f"Network weights: `{w.get('path')}` (sha256 {w.get('sha256_16', '?')}…)  ",
+              f"Network weights: `{w.get('path')}` (sha256 {w.get('sha256_16', '?')}…); ds1 rows "
+              f"with the rig: `{rig_w_info.get('path')}` (sha256 "
+              f"{rig_w_info.get('sha256_16', '?')}…)  ",
               f"Pipeline (network) available: {'yes' if ok_pipe else 'no — ' + why}  ",
               f"Wall time here: {total / 60:.1f} min; CPU: {tot['cpu_main_s']:.0f} s main process + "
               f"{tot['cpu_workers_s']:.0f} s workers; estimated on a quiet machine with the same workers: "
@@ -750,8 +757,10 @@ def run_report(cfg: ReportConfig, log: Callable[[str], None] = print) -> Path:
                 s.add("Each raw view (0 front, 1 and 2 sides; capture 1) of 9 fingers against the device "
                       "print of capture 2 of every finger, the device prints as they are (500 ppi, "
                       "nothing rescaled). Scale: the bundled ds1 rig profile (fitted on these same "
-                      "subjects: `python tools/ds1_eval.py --scale loso` gives leave-one-subject-out) "
-                      "or the ridge-period rule. Alone: `python tools/ds1_eval.py --ds1 DIR --scale "
+                      "subjects: `python tools/ds1_eval.py --scale loso` gives leave-one-subject-out), "
+                      "with the network the profile names (trained on synthetic photos only, picked on "
+                      "these subjects: assets/weights/MODEL_CARD.md), or the ridge-period rule with "
+                      "the shipped network. Alone: `python tools/ds1_eval.py --ds1 DIR --scale "
                       "rig|period`.", "")
                 for size, root in ds1_sets(cfg.ds1_full):
                     for scale, rig in (("rig", "ds1"), ("period rule", None)):

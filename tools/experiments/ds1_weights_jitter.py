@@ -8,12 +8,16 @@ genuine, EER and impostor maximum per view and unwarp, per set of weights, side 
 
     python tools/experiments/ds1_weights_jitter.py --weights shipped=assets/weights/gradnet.pt \\
         --weights mix=data-cache/runs/ft-mix/gradnet.pt [--ds1 ../shared/data/ds1]   # ~3 min each
+
+``--scale loso`` scores each subject's photos with the ppi calibrated on the other subject
+(``tools/ds1_eval.py --scale loso``'s rigs, ~1 min more) instead of the bundled rig's.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import sys
 import warnings
 from pathlib import Path
 
@@ -24,8 +28,18 @@ JITTER = np.exp(np.array([-0.008, 0.0, 0.008]))
 METHODS = ("raw", "ellipsoidal", "cylindrical", "rotate+unwarp")
 
 
-def scores(ds1: Path, weights: Path) -> dict:
-    """(view, method) -> {"genuine": [...], "impostor": [...]} of jitter-averaged scores."""
+def loso_rigs(ds1: Path) -> dict:
+    """Subject -> the bundled rig with its ppi calibrated on the other subject."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from ds1_eval import loso_rigs as calibrated
+    from finger3d.rig import load_rig
+
+    return calibrated(ds1, load_rig("ds1"), lambda *a: None)
+
+
+def scores(ds1: Path, weights: Path, rigs: dict | None = None) -> dict:
+    """(view, method) -> {"genuine": [...], "impostor": [...]} of jitter-averaged scores;
+    ``rigs``: subject -> rig (default: the bundled rig for every photo)."""
     import finger3d
     from finger3d.config import NetworkConfig, PipelineConfig
     from finger3d.evaluation import matching
@@ -34,7 +48,7 @@ def scores(ds1: Path, weights: Path) -> dict:
     from finger3d.io import read_image
     from finger3d.rig import load_rig
 
-    rig = load_rig("ds1")
+    bundled = load_rig("ds1")
     config = PipelineConfig(network=NetworkConfig(weights=weights))
     photos = sorted((ds1 / "raw").glob("*/*_1_?.png"))
     fingers = sorted({p.stem[:-len("_1_0")] for p in photos})
@@ -44,6 +58,7 @@ def scores(ds1: Path, weights: Path) -> dict:
     for photo in photos:
         finger, view = photo.stem[:-len("_1_0")], photo.stem[-1]
         img = read_image(photo)
+        rig = (rigs or {}).get(finger.split("_")[0], bundled)
         got = {m: np.zeros(len(fingers)) for m in METHODS}
         for j in JITTER:
             views = tuple(dataclasses.replace(v, input_ppi=v.input_ppi * j, ppi_interval=None)
@@ -82,16 +97,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ds1", type=Path, default=Path("/work/shared/data/ds1"))
     ap.add_argument("--weights", action="append", required=True, metavar="LABEL=PATH")
+    ap.add_argument("--scale", choices=("rig", "loso"), default="rig")
     ap.add_argument("--json", type=Path, default=ROOT / "data-cache" / "ds1-weights-jitter.json")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     saved = json.loads(args.json.read_text()) if args.json.is_file() else {}
     results = {}
+    rigs = None
     for item in args.weights:
         label, _, path = item.partition("=")
         st = Path(path).stat()
-        key = f"{Path(path).resolve()}:{st.st_size}:{st.st_mtime_ns}"
-        results[label] = saved.get(key) or scores(args.ds1, Path(path))
+        key = f"{Path(path).resolve()}:{st.st_size}:{st.st_mtime_ns}" + (":loso" if args.scale == "loso" else "")
+        if key not in saved and args.scale == "loso" and rigs is None:
+            rigs = loso_rigs(args.ds1)
+        results[label] = saved.get(key) or scores(args.ds1, Path(path), rigs)
         saved[key] = results[label]
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(saved))
