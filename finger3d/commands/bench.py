@@ -142,7 +142,7 @@ def stage_photos(full_size: Path | None = None) -> list[tuple[str, object, str |
 def time_photo(image, config, rig: str | None, repeats: int) -> dict:
     """Median seconds per stage (and the preprocessing's sub-stages) of ``repeats`` fresh
     ``reconstruct`` + ellipsoidal unwarp runs after one warm-up; ``wall`` is the whole."""
-    from ..pipeline import reconstruct
+    from ..pipeline import get_estimator, reconstruct, weights_path
 
     reconstruct(image, config, rig=rig).unwarp("ellipsoidal")          # warm-up
     runs = []
@@ -157,7 +157,10 @@ def time_photo(image, config, rig: str | None, repeats: int) -> dict:
         runs.append({**rec.timings, **{f"pp:{k}": v for k, v in pp.items()},
                      "reconstruction+ellipsoidal": rec.timings["integration"]
                      + rec.timings["unwarp:ellipsoidal"], "wall": wall, "cpu": cpu})
+    refined = get_estimator(rec.config.network).refiner is not None and rec.config.network.refine
+    network = weights_path(rec.config.network).name + ("" if refined else " (no refiner)")
     return {"input_shape": list(rec.input_shape), "preprocessed_shape": list(rec.mask.shape),
+            "network": network,
             "median": {k: statistics.median(r.get(k, 0.0) for r in runs) for k in PHOTO_ROWS},
             "runs": runs}
 
@@ -175,6 +178,7 @@ def print_photos(rows: list[tuple[str, dict]], repeats: int) -> None:
     print(f"{'input -> preprocessed px':<28}" + "".join(f"{z:>{width}}" for z in sizes))
     for key in PHOTO_ROWS:
         print(f"{key:<28}" + "".join(f"{r['median'][key] * 1e3:>{width}.1f}" for _, r in rows))
+    print("network: " + "; ".join(f"{h} {r['network']}" for h, (_, r) in zip(heads, rows)))
     full = [r for label, r in rows if label.startswith("full")]
     if full:
         worst = max(r["median"]["wall"] for r in full)
