@@ -9,6 +9,7 @@ genuine, EER and impostor maximum per view and unwarp, per set of weights, side 
     python tools/experiments/ds1_weights_jitter.py --weights shipped=assets/weights/gradnet.pt \\
         --weights mix=data-cache/runs/ft-mix/gradnet.pt [--ds1 ../shared/data/ds1]   # ~3 min each
 
+``--weights prior=prior`` scores the ellipse prior's shape (``ShapeSource``) instead of a network's.
 ``--scale loso`` scores each subject's photos with the ppi calibrated on the other subject
 (``tools/ds1_eval.py --scale loso``'s rigs, ~1 min more) instead of the bundled rig's.
 """
@@ -37,14 +38,16 @@ def loso_rigs(ds1: Path) -> dict:
     return calibrated(ds1, load_rig("ds1"), lambda *a: None)
 
 
-def scores(ds1: Path, weights: Path, rigs: dict | None = None) -> dict:
+def scores(ds1: Path, weights: Path | None, rigs: dict | None = None) -> dict:
     """(view, method) -> {"genuine": [...], "impostor": [...]} of jitter-averaged scores;
-    ``rigs``: subject -> rig (default: the bundled rig for every photo)."""
+    ``weights`` None: the ellipse prior's shape instead of a network's; ``rigs``: subject -> rig
+    (default: the bundled rig for every photo)."""
     import finger3d
     from finger3d.config import NetworkConfig, PipelineConfig
     from finger3d.evaluation import matching
     from finger3d.evaluation.compare import prepare_reference
-    from finger3d.evaluation.verification import _unwarp_out
+    from finger3d.evaluation.protocols import Sample
+    from finger3d.evaluation.verification import ShapeSource, _unwarp_out
     from finger3d.io import read_image
     from finger3d.rig import load_rig
 
@@ -63,9 +66,15 @@ def scores(ds1: Path, weights: Path, rigs: dict | None = None) -> dict:
         for j in JITTER:
             views = tuple(dataclasses.replace(v, input_ppi=v.input_ppi * j, ppi_interval=None)
                           for v in rig.views)
-            rec = finger3d.reconstruct(img, config, rig=dataclasses.replace(rig, views=views), view=view)
+            jittered = dataclasses.replace(rig, views=views)
+            if weights is None:                   # the ellipse prior's shape, no network
+                sample = Sample(photo.stem, str(photo), finger, 1, view, "contactless")
+                prints = ShapeSource(shape="prior", rig=jittered)(sample, METHODS)
+            else:
+                rec = finger3d.reconstruct(img, config, rig=jittered, view=view)
+                prints = {m: _unwarp_out(rec.unwarp(m)) for m in METHODS}
             for m in METHODS:
-                p = _unwarp_out(rec.unwarp(m))
+                p = prints[m]
                 t = matching.extract(p.image, mask=p.mask)
                 got[m] += [matching.compare(t, refs[f]) / JITTER.size for f in fingers]
         for m in METHODS:
@@ -106,11 +115,15 @@ def main(argv=None) -> int:
     rigs = None
     for item in args.weights:
         label, _, path = item.partition("=")
-        st = Path(path).stat()
-        key = f"{Path(path).resolve()}:{st.st_size}:{st.st_mtime_ns}" + (":loso" if args.scale == "loso" else "")
+        if path == "prior":
+            key = "prior"
+        else:
+            st = Path(path).stat()
+            key = f"{Path(path).resolve()}:{st.st_size}:{st.st_mtime_ns}"
+        key += ":loso" if args.scale == "loso" else ""
         if key not in saved and args.scale == "loso" and rigs is None:
             rigs = loso_rigs(args.ds1)
-        results[label] = saved.get(key) or scores(args.ds1, Path(path), rigs)
+        results[label] = saved.get(key) or scores(args.ds1, None if path == "prior" else Path(path), rigs)
         saved[key] = results[label]
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(saved))
